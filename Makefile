@@ -1,0 +1,40 @@
+# MonoIndoor Lab. Every target sets up .venv by itself on a fresh machine.
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+NBVAL  := --nbval --nbval-current-env --nbval-sanitize-with notebooks/sanitize.cfg
+
+.PHONY: setup demo test unit lab bench notebooks clean
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install -q -e ".[dev]"
+	$(PY) -m ipykernel install --sys-prefix --name python3 >/dev/null
+	@touch $(STAMP)
+
+setup: $(STAMP)
+
+## the main job: train the full model (tiny width) on the synthetic world, evaluate, write runs/demo/
+demo: $(STAMP)
+	$(PY) -m mi_lib.demo
+
+## every test: unit tests and the notebooks (nbval)
+test: $(STAMP)
+	$(PY) -m pytest -q -p no:cacheprovider tests $(NBVAL) notebooks
+
+unit: $(STAMP)
+	$(PY) -m pytest -q tests
+
+lab: $(STAMP)
+	$(VENV)/bin/jupyter lab notebooks
+
+bench: $(STAMP)
+	$(PY) -m mi_lib.bench
+
+## re-execute every notebook in place from a clean kernel (outputs are stored in git)
+notebooks: $(STAMP)
+	cd notebooks && for nb in [0-9]*.ipynb; do \
+	  ../$(PY) -m nbconvert --to notebook --execute --inplace --ExecutePreprocessor.timeout=600 "$$nb" || exit 1; done
+
+clean:
+	rm -rf runs .pytest_cache

@@ -1,0 +1,26 @@
+# Conda environment for MonoIndoor Lab. The dependencies mirror pyproject.toml (a test checks they agree).
+name: monoindoor-lab
+channels:
+  - conda-forge
+dependencies:
+  - python=3.11
+  - pip
+  - pip:
+      - torch>=2.1
+      - torchvision>=0.16
+      - numpy>=1.24
+      - matplotlib>=3.7
+      - ipywidgets>=8.0
+      - opencv-python-headless>=4.8
+      - tqdm>=4.65
+      - pyyaml>=6.0
+      - h5py>=3.8
+      - plyfile>=1.0
+      - pytest>=7.4
+      - nbval>=0.11
+      - jupyterlab>=4.0
+      - ipykernel>=6.25
+      - nbformat>=5.9
+      - nbconvert>=7.8
+      - evo>=1.25
+      - -e .[dev]
