@@ -1,0 +1,124 @@
+"""Checkpoints: atomic writes, ``weights_only=True`` loads, clear errors for incompatible files, shipped models."""
+from __future__ import annotations
+
+import os
+import random
+import tempfile
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .config import Config, config_from_dict, config_to_dict
+
+__all__ = ["atomic_save", "save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state", "build_model",
+           "load_model", "shipped_checkpoint", "CheckpointError"]
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that is missing or does not fit the model (the message says which keys differ)."""
+
+
+def atomic_save(obj, path) -> None:
+    """torch.save to a temporary file in the same folder, then rename: a crash never leaves a half-written file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        torch.save(obj, tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def rng_state() -> dict:
+    """Python, NumPy, torch (and CUDA) RNG states as tensors and plain types (loadable with weights_only=True)."""
+    name, keys, pos, has_gauss, cached = np.random.get_state()
+    state = {"python": list(map(lambda x: list(x) if isinstance(x, tuple) else x, random.getstate())),
+             "numpy": {"keys": torch.from_numpy(keys.astype(np.int64)), "pos": int(pos), "has_gauss": int(has_gauss),
+                       "cached": float(cached)},
+             "torch": torch.get_rng_state()}
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def set_rng_state(state: dict) -> None:
+    py = state["python"]
+    random.setstate((py[0], tuple(py[1]), py[2]))
+    n = state["numpy"]
+    np.random.set_state(("MT19937", n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"], n["cached"]))
+    torch.set_rng_state(state["torch"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def save_checkpoint(path, model, config: Config, optimizer=None, scheduler=None, epoch: int = 0, step: int = 0,
+                    extra: dict | None = None) -> None:
+    """Everything needed to resume exactly: weights, optimiser, scheduler, RNG states, epoch/step, resolved config."""
+    module = model.module if hasattr(model, "module") else model
+    obj = {"model": module.state_dict(), "config": config_to_dict(config), "epoch": epoch, "step": step,
+           "rng": rng_state(), "format": "mi_lib-1"}
+    if optimizer is not None:
+        obj["optimizer"] = optimizer.state_dict()
+    if scheduler is not None:
+        obj["scheduler"] = scheduler.state_dict()
+    if extra:
+        obj["extra"] = extra
+    atomic_save(obj, path)
+
+
+def load_checkpoint(path, map_location="cpu") -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as e:  # corrupt or foreign file
+        raise CheckpointError(f"cannot read checkpoint {path}: {e}") from None
+    if not isinstance(ckpt, dict) or "model" not in ckpt or "config" not in ckpt:
+        raise CheckpointError(f"{path} is not a mi_lib checkpoint (expected keys 'model' and 'config')")
+    return ckpt
+
+
+def load_state_strict(model, state: dict, path="checkpoint") -> None:
+    """load_state_dict that names the differing keys (missing / unexpected / wrong shape) in one message."""
+    own = model.state_dict()
+    missing = sorted(set(own) - set(state))
+    unexpected = sorted(set(state) - set(own))
+    shapes = sorted(k for k in set(own) & set(state) if own[k].shape != state[k].shape)
+    if missing or unexpected or shapes:
+        def few(keys):
+            return ", ".join(keys[:4]) + (f" (+{len(keys) - 4} more)" if len(keys) > 4 else "")
+        parts = [f"{n} {len(k)} keys: {few(k)}" for n, k in (("missing", missing), ("unexpected", unexpected),
+                                                            ("shape-mismatched", shapes)) if k]
+        raise CheckpointError(f"{path} does not fit this model (wrong architecture or preset?): " + "; ".join(parts))
+    model.load_state_dict(state)
+
+
+def build_model(config: Config):
+    from .model import MonoIndoor
+    return MonoIndoor(config.model)
+
+
+def load_model(path, map_location="cpu", config: Config | None = None):
+    """Checkpoint -> (model in eval mode, its Config). The architecture comes from the checkpoint's config unless
+    ``config`` is given, in which case a mismatch is reported key by key."""
+    ckpt = load_checkpoint(path, map_location)
+    cfg = config or config_from_dict(ckpt["config"])
+    model = build_model(cfg)
+    load_state_strict(model, ckpt["model"], path)
+    return model.eval(), cfg
+
+
+def shipped_checkpoint(name: str = "full") -> Path:
+    """Path of a checkpoint shipped with the package (mi_lib/checkpoints/<name>/model.pt), made by mi_lib.train."""
+    root = Path(str(resources.files("mi_lib") / "checkpoints"))
+    p = root / name / "model.pt"
+    if not p.is_file():
+        have = sorted(d.name for d in root.iterdir() if (d / "model.pt").is_file()) if root.is_dir() else []
+        raise FileNotFoundError(f"no shipped checkpoint {name!r} (have: {', '.join(have) or 'none'})")
+    return p

@@ -1,0 +1,198 @@
+"""Typed configuration with the paper's defaults (Sec. 4 "Implementation Details"), named presets, YAML files.
+
+``Config`` holds three dataclasses: ``model`` (architecture switches of the ablation tables), ``train`` (optimiser,
+loss weights, budget) and ``data`` (source, resolution, synthetic-world options). Presets and experiment files only
+override fields; ``resolve(preset=..., config_file=..., overrides=[...])`` applies them in that order.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import yaml
+
+__all__ = ["ModelConfig", "TrainConfig", "DataConfig", "Config", "PRESETS", "resolve", "apply_overrides",
+           "load_config_file", "config_to_dict", "config_from_dict", "list_config_files"]
+
+
+@dataclass
+class ModelConfig:
+    num_layers: int = 18            # ResNet depth of the depth and pose encoders (18 / 34 / 50)
+    width: int = 64                 # ResNet base width: 64 = faithful ResNet-18; 16 = "tiny" for CPU teaching
+    pretrained: bool = False        # ImageNet weights (needs the torchvision weight file; no download here)
+    scales: tuple = (0, 1, 2, 3)    # output scales of the depth decoder
+    frame_ids: tuple = (0, -1, 1)   # target first, then the sources
+    min_depth: float = 0.1          # Monodepth2 range (no factorization): depth in [min_depth, max_depth] metres
+    max_depth: float = 10.0
+    # Depth factorization (Sec. 3.2): depth = S * relative depth, relative depth in [rel_min, 1]
+    depth_factorization: bool = True
+    rel_min: float = 0.01           # relative depth of sigmoid = 1 (so depth >= rel_min * S)
+    scale_net: str = "regressor"    # regressor (shared econv5 features) | cnn (ScaleCNN) | resnet (ScaleNet)
+    scale_attention: bool = True    # self-attention block (Eq. 9-10)
+    scale_head: str = "prob"        # prob (probabilistic regression, Eq. 11) | direct
+    scale_bins: int = 11            # bins linspace(0, d_max, scale_bins): 11 -> the integer bins 0..D_max of Eq. 11
+    d_max: float = 10.0             # D_max, metres
+    scale_dropout: float = 0.5
+    # Residual pose (Sec. 3.3): number of residual PoseNet blocks k (0 = Monodepth2's single PoseNet)
+    num_residual: int = 1
+    residual_zero_init: bool = True  # residual heads start at the identity pose
+
+
+@dataclass
+class TrainConfig:
+    epochs: int = 40
+    lr: float = 1e-4
+    lr_decay_epochs: tuple = (20,)  # lr x lr_decay after each listed epoch (1e-4 -> 1e-5 after 20 epochs)
+    lr_decay: float = 0.1
+    batch_size: int = 12
+    tau: float = 1e-3               # smoothness weight (Eq. 7)
+    gamma: float = 0.05             # depth consistency weight (Eq. 7)
+    alpha: float = 0.85             # SSIM / L1 balance (Eq. 3)
+    min_reprojection: bool = True
+    automask: bool = True
+    max_steps: int = 0              # > 0: stop after this many optimiser steps (a budget), whatever the epochs
+    max_minutes: float = 0.0        # > 0: stop after this wall-clock budget (checkpoint saved)
+    seed: int = 0
+    device: str = "auto"            # auto | cpu | cuda
+    amp: bool = False               # mixed precision on CUDA
+    num_workers: int = 0
+    log_every: int = 20             # steps between metric-log rows
+    val_every: int = 0              # steps between validations (0: once per epoch)
+    ckpt_every: int = 200           # steps between checkpoints
+    out_dir: str = "runs/default"
+    init_from: str = ""             # checkpoint to initialise the weights from (fine-tuning, e.g. NYUv2 -> 7-Scenes)
+    threads: int = 0                # torch.set_num_threads on CPU (0: leave as is)
+
+
+@dataclass
+class DataConfig:
+    name: str = "synthetic"         # synthetic | nyu | euroc | 7scenes | tum | folder
+    root: str = ""
+    height: int = 256
+    width: int = 320
+    color_aug: bool = True
+    flip: bool = True
+    # synthetic world
+    mode: str = "handheld"
+    num_scenes: int = 24
+    frames_per_scene: int = 40
+    val_scenes: int = 4
+    cache: bool = True
+    extra: dict = field(default_factory=dict)  # loader-specific keyword arguments
+
+
+@dataclass
+class Config:
+    model: ModelConfig = field(default_factory=ModelConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    preset: str = "full"
+
+
+_NO_DF = {"model.depth_factorization": False}
+PRESETS: dict[str, dict] = {
+    # the paper's ablation rows (Tables 2, 3): depth factorization (DF) x number of residual pose blocks
+    "monodepth2": {**_NO_DF, "model.num_residual": 0},
+    "df": {"model.num_residual": 0},
+    "rp": {**_NO_DF, "model.num_residual": 1},
+    "full": {},
+    "rp2": {**_NO_DF, "model.num_residual": 2},
+    "full_rp2": {"model.num_residual": 2},
+    # scale-network designs of Table 1 (all with residual pose, as the paper)
+    "scalecnn": {"model.scale_net": "cnn"},
+    "scalenet": {"model.scale_net": "resnet"},
+    "regressor_plain": {"model.scale_attention": False, "model.scale_head": "direct"},
+    "regressor_attn": {"model.scale_head": "direct"},
+    # width option for CPU teaching, combinable: "tiny" alone is tiny full
+    "tiny": {"model.width": 16},
+}
+
+
+def config_to_dict(cfg: Config) -> dict:
+    return dataclasses.asdict(cfg)
+
+
+def _coerce(value, current):
+    if isinstance(current, tuple):
+        return tuple(value)
+    return value
+
+
+def config_from_dict(d: dict) -> Config:
+    cfg = Config()
+    for section in ("model", "train", "data"):
+        for k, v in (d.get(section) or {}).items():
+            _set(cfg, f"{section}.{k}", v)
+    if "preset" in d:
+        cfg.preset = d["preset"]
+    unknown = set(d) - {"model", "train", "data", "preset", "base"}
+    if unknown:
+        raise ValueError(f"unknown config sections {sorted(unknown)}; expected model, train, data, preset")
+    return cfg
+
+
+def _set(cfg: Config, dotted: str, value) -> None:
+    parts = dotted.split(".")
+    if len(parts) != 2 or parts[0] not in ("model", "train", "data"):
+        raise ValueError(f"config keys look like 'model.width' or 'train.lr'; got {dotted!r}")
+    section = getattr(cfg, parts[0])
+    names = {f.name for f in dataclasses.fields(section)}
+    if parts[1] not in names:
+        raise ValueError(f"unknown config key {dotted!r}; {parts[0]} has {sorted(names)}")
+    setattr(section, parts[1], _coerce(value, getattr(section, parts[1])))
+
+
+def apply_overrides(cfg: Config, overrides) -> Config:
+    """Apply {"model.width": 16} dicts or ["model.width=16", ...] strings (values parsed as YAML)."""
+    if isinstance(overrides, dict):
+        items = overrides.items()
+    else:
+        items = []
+        for o in overrides:
+            if "=" not in o:
+                raise ValueError(f"override must look like key=value (e.g. train.lr=1e-4); got {o!r}")
+            k, v = o.split("=", 1)
+            items.append((k.strip(), yaml.safe_load(v)))
+    for k, v in items:
+        _set(cfg, k, v)
+    return cfg
+
+
+def list_config_files() -> list[str]:
+    """Names of the experiment files shipped in mi_lib/configs/."""
+    return sorted(p.name[:-5] for p in resources.files("mi_lib.configs").iterdir() if p.name.endswith(".yaml"))
+
+
+def load_config_file(path_or_name: str) -> dict:
+    """Read an experiment YAML (a path, or the name of a file in mi_lib/configs/). ``base:`` chains files."""
+    p = Path(path_or_name)
+    if not p.exists():
+        name = path_or_name[:-5] if path_or_name.endswith(".yaml") else path_or_name
+        cand = resources.files("mi_lib.configs") / f"{name}.yaml"
+        if not cand.is_file():
+            raise FileNotFoundError(f"config file {path_or_name!r} not found (shipped: {', '.join(list_config_files())})")
+        p = Path(str(cand))
+    d = yaml.safe_load(p.read_text()) or {}
+    if not isinstance(d, dict):
+        raise ValueError(f"{p}: expected a mapping with model/train/data sections")
+    if "base" in d:
+        base = load_config_file(d.pop("base"))
+        for k, v in d.items():
+            base[k] = {**base.get(k, {}), **v} if isinstance(v, dict) else v
+        d = base
+    return d
+
+
+def resolve(preset: str | None = None, config_file: str | None = None, overrides=()) -> Config:
+    """Defaults <- experiment file <- preset(s) (comma-separated, e.g. "rp,tiny") <- overrides."""
+    cfg = config_from_dict(load_config_file(config_file)) if config_file else Config()
+    preset = preset or (cfg.preset if config_file else None)
+    if preset:
+        for name in preset.split(","):
+            if name not in PRESETS:
+                raise ValueError(f"unknown preset {name!r}; choose from {', '.join(PRESETS)}")
+            apply_overrides(cfg, PRESETS[name])
+        cfg.preset = preset
+    return apply_overrides(cfg, overrides)

@@ -1,0 +1,176 @@
+"""Evaluation with the paper's protocol (Sec. 4): per-image median scaling, depth caps and crops per dataset, the
+metrics table in the paper's layout, pose evaluation (ATE, RPE m, RPE deg; appendix "Odometry Evaluation").
+
+``python -m mi_lib.evaluate --checkpoint runs/x/last.pt --data synthetic [--root DIR] [--out runs/x/eval]``
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from tqdm.auto import tqdm
+
+from .metrics import average_errors, compute_ate, compute_rpe, evaluate_depth
+
+__all__ = ["Protocol", "protocol_for", "evaluate_depth_model", "evaluate_poses", "format_table", "main",
+           "TABLE_COLUMNS"]
+
+TABLE_COLUMNS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
+
+
+@dataclass
+class Protocol:
+    min_depth: float = 0.1
+    max_depth: float = 10.0
+    crop: tuple | None = None       # (y0, y1, x0, x1) at the evaluation resolution
+    median_scaling: bool = True
+
+
+def protocol_for(name: str) -> Protocol:
+    """The evaluation protocol chosen by ``--data`` (synthetic: caps 0.1-20 m, since the halls reach ~14 m)."""
+    if name == "synthetic":
+        return Protocol(0.1, 20.0, None, True)
+    from .data.registry import get_protocol
+    p = get_protocol(name)
+    return Protocol(p.min_depth, p.max_depth, tuple(p.crop) if p.crop else None, p.median_scaling)
+
+
+def _scaled_crop(crop, gt_hw, ref_hw=(480, 640)):
+    if crop is None:
+        return None
+    sy, sx = gt_hw[0] / ref_hw[0], gt_hw[1] / ref_hw[1]
+    y0, y1, x0, x1 = crop
+    return (round(y0 * sy), round(y1 * sy), round(x0 * sx), round(x1 * sx))
+
+
+@torch.no_grad()
+def evaluate_depth_model(model, dataset, protocol: Protocol | None = None, device="cpu", max_samples: int = 0,
+                         batch_size: int = 4, progress: bool = True, keep_predictions: int = 0) -> dict:
+    """Depth metrics of ``model`` on every sample with "depth_gt" (metres), and the constant-depth reference.
+
+    Predictions are upsampled (bilinear) to the GT size; crops given at 640x480 are scaled to it.
+    Returns {"model": mean errors, "constant_depth": mean errors of a constant prediction (median scaled),
+    "ratios": per-image median ratios, "n": images, "predictions": first ``keep_predictions`` (image, pred, gt)}.
+    """
+    protocol = protocol or Protocol()
+    model = model.to(device).eval()
+    n = len(dataset) if max_samples <= 0 else min(max_samples, len(dataset))
+    errs, const, ratios, kept = [], [], [], []
+    for start in tqdm(range(0, n, batch_size), desc="evaluate", disable=not progress, leave=False):
+        samples = [dataset[i] for i in range(start, min(n, start + batch_size))]
+        img = torch.stack([s[("color", 0, 0)] for s in samples]).to(device)
+        pred = model.predict_depth(img).cpu()
+        for s, p, im in zip(samples, pred, img.cpu()):
+            gt = s["depth_gt"][0]
+            p = F.interpolate(p[None], gt.shape, mode="bilinear", align_corners=False)[0, 0]
+            crop = _scaled_crop(protocol.crop, gt.shape)
+            e, r = evaluate_depth(gt, p, protocol.min_depth, protocol.max_depth, crop, protocol.median_scaling)
+            c, _ = evaluate_depth(gt, torch.ones_like(p), protocol.min_depth, protocol.max_depth, crop, True)
+            errs.append(e), const.append(c), ratios.append(r)
+            if len(kept) < keep_predictions:
+                kept.append((im.permute(1, 2, 0).numpy(), (p * r).numpy(), gt.numpy()))
+    if not errs:
+        raise ValueError("the evaluation set has no samples with ground-truth depth")
+    return {"model": average_errors(errs), "constant_depth": average_errors(const), "ratios": ratios, "n": len(errs),
+            "predictions": kept}
+
+
+@torch.no_grad()
+def evaluate_poses(model, sequences, device="cpu") -> dict:
+    """Frame-to-frame odometry on sequences of samples with frame ids (0, +1) and ("T_gt", 1).
+
+    ``sequences``: list of lists of consecutive samples (sample j's target is frame j of the sequence). The
+    predicted ``T_src_tgt`` for the next frame is ``T_c(j+1)_cj``; chaining ``T_w_c(j+1) = T_w_cj @ inv(T)`` gives
+    trajectories for ATE (Sim(3)-aligned, the monocular scale is unknown) and RPE (with the per-sequence scale).
+    """
+    from .geometry import invert_pose
+    model = model.to(device).eval()
+    rows = []
+    for seq in sequences:
+        gt, pr = [np.eye(4)], [np.eye(4)]
+        for s in seq:
+            batch = {k: v[None].to(device) for k, v in s.items() if isinstance(v, torch.Tensor)}
+            d = model.depth_forward(batch[("color", 0, 0)])[("depth", 0)]
+            out = model.pose_net(batch[("color", 0, 0)], batch[("color", 1, 0)], torch.tensor([True], device=device),
+                                 d, batch[("K", 0)], batch[("inv_K", 0)])
+            gt.append(gt[-1] @ invert_pose(batch[("T_gt", 1)].double()).cpu().numpy()[0])
+            pr.append(pr[-1] @ invert_pose(out["T"].double()).cpu().numpy()[0])
+        gt, pr = np.stack(gt), np.stack(pr)
+        ate = compute_ate(gt[:, :3, 3], pr[:, :3, 3], align="sim3")
+        rpe_m, rpe_deg = compute_rpe(gt, pr, align_scale=True)
+        rows.append({"ate": ate, "rpe_m": rpe_m, "rpe_deg": rpe_deg})
+    return {k: float(np.mean([r[k] for r in rows])) for k in ("ate", "rpe_m", "rpe_deg")}
+
+
+def format_table(rows: dict, columns=TABLE_COLUMNS, title: str = "") -> str:
+    """Rows {name: {metric: value}} as a fixed-width table in the paper's column order."""
+    names = {"abs_rel": "AbsRel", "sq_rel": "SqRel", "rmse": "RMS", "rmse_log": "RMSlog", "a1": "d1", "a2": "d2",
+             "a3": "d3", "ate": "ATE(m)", "rpe_m": "RPE(m)", "rpe_deg": "RPE(deg)"}
+    w = max([len(r) for r in rows] + [10])
+    lines = [title] if title else []
+    lines.append(f"{'':{w}} " + " ".join(f"{names.get(c, c):>8}" for c in columns))
+    for r, vals in rows.items():
+        lines.append(f"{r:{w}} " + " ".join(f"{vals[c]:8.3f}" if c in vals else f"{'-':>8}" for c in columns))
+    return "\n".join(lines)
+
+
+def write_json(obj, path) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2))
+    os.replace(tmp, path)
+
+
+def main(argv=None) -> int:
+    from .checkpoint import CheckpointError, load_model
+    from .config import apply_overrides
+    from .data.loader import make_dataset
+    p = argparse.ArgumentParser(prog="python -m mi_lib.evaluate", description=__doc__.splitlines()[0])
+    p.add_argument("--checkpoint", required=True)
+    p.add_argument("--data", default=None, help="dataset name (default: the checkpoint's)")
+    p.add_argument("--root", default=None)
+    p.add_argument("--split", default="test")
+    p.add_argument("--max-samples", type=int, default=0)
+    p.add_argument("--out", default=None, help="folder for metrics.json and figures (default: beside the checkpoint)")
+    p.add_argument("--figures", type=int, default=4, help="qualitative figures to write")
+    a = p.parse_args(argv)
+    try:
+        model, cfg = load_model(a.checkpoint)
+        if a.data:
+            apply_overrides(cfg, {"data.name": a.data})
+        if a.root:
+            apply_overrides(cfg, {"data.root": a.root})
+        ds = make_dataset(cfg, a.split)
+        res = evaluate_depth_model(model, ds, protocol_for(cfg.data.name), max_samples=a.max_samples,
+                                   keep_predictions=a.figures)
+    except (ValueError, FileNotFoundError, CheckpointError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    rows = {cfg.preset: res["model"], "constant_depth": res["constant_depth"]}
+    try:
+        from .data.registry import PAPER_ROWS
+        for name, vals in PAPER_ROWS.get(cfg.data.name, {}).items():
+            rows[f"paper: {name}"] = vals
+    except ImportError:
+        pass
+    print(format_table(rows, title=f"{cfg.data.name} {a.split}, {res['n']} images, median-scaled"))
+    out = Path(a.out or Path(a.checkpoint).parent / "eval")
+    write_json({cfg.preset: res["model"], "constant_depth": res["constant_depth"], "n": res["n"]},
+               out / "metrics.json")
+    if res["predictions"]:
+        from .viz import save_depth_figures
+        save_depth_figures(res["predictions"], out / "figures")
+    print(f"wrote {out / 'metrics.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,43 @@
+"""A CSV metrics log the notebooks can plot: one row per logged step, columns grow as new names appear."""
+from __future__ import annotations
+
+import csv
+import os
+from pathlib import Path
+
+__all__ = ["MetricsLog", "read_log"]
+
+
+class MetricsLog:
+    """Append rows of named values to ``path`` (rewritten atomically when a new column appears)."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self.rows = read_log(self.path) if self.path.is_file() else []
+        self.columns = list(dict.fromkeys(k for r in self.rows for k in r))
+
+    def write(self, **row) -> None:
+        self.rows.append(row)
+        new = [k for k in row if k not in self.columns]
+        if new or not self.path.is_file():
+            self.columns += new
+            tmp = self.path.with_suffix(".csv.tmp")
+            with open(tmp, "w", newline="") as f:
+                w = csv.DictWriter(f, self.columns)
+                w.writeheader()
+                w.writerows(self.rows)
+            os.replace(tmp, self.path)
+        else:
+            with open(self.path, "a", newline="") as f:
+                csv.DictWriter(f, self.columns).writerow(row)
+
+
+def read_log(path) -> list[dict]:
+    """Rows of a metrics CSV as dicts, numbers parsed to float where possible."""
+    def parse(v):
+        try:
+            return float(v)
+        except (TypeError, ValueError):
+            return v
+    with open(path, newline="") as f:
+        return [{k: parse(v) for k, v in r.items() if v not in ("", None)} for r in csv.DictReader(f)]

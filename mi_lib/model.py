@@ -1,0 +1,130 @@
+"""MonoIndoor: the networks composed for one batch (Sec. 3, Fig. 2). No losses, no optimiser.
+
+Depth. The Monodepth2 depth decoder's sigmoid output sigma (B, 1, H_s, W_s) is turned into depth either
+* as Monodepth2 (``depth_factorization=False``): depth = 1 / (1/max + (1/min - 1/max) sigma), a fixed [min, max]
+  range (Eq. 8), or
+* factorized (Sec. 3.2): relative depth r = 1 / (1 + (1/rel_min - 1) sigma) in [rel_min, 1] and depth = S * r, with
+  S (B, 1) metres the global scale of the image from the scale network. S is therefore the depth of the far point
+  (sigma = 0) and depth >= rel_min * S.
+Pose. ``ResidualPoseNet`` (Sec. 3.3) gives the final ``T_src_tgt`` per source; the synthesized views used by the
+loss warp the original source once with that pose (Eq. 2, 4), for each scale's depth upsampled to full size.
+"""
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .config import ModelConfig
+from .geometry import disp_to_depth, warp
+from .networks import DepthDecoder, ResnetEncoder, build_scale_net, decoder_channels
+from .residual_pose import ResidualPoseNet
+
+__all__ = ["MonoIndoor"]
+
+
+class MonoIndoor(nn.Module):
+    """Depth network (+ scale network) and residual pose network.
+
+    ``forward(inputs, compute_source_depth=True)`` takes a batch in the sample layout (``mi_lib.data.common``) and
+    returns the outputs dict: ("disp", s), ("depth", 0, s), ("color", f, s), ("T", f), ("depth_src", f),
+    "scale", "scale_probs", "attention", ("T_init", f), ("T_res", f, i), ("color_stage", f, i).
+    """
+
+    def __init__(self, config: ModelConfig | None = None):
+        super().__init__()
+        self.config = cfg = config or ModelConfig()
+        self.scales = tuple(cfg.scales)
+        self.frame_ids = tuple(cfg.frame_ids)
+        if self.frame_ids[0] != 0:
+            raise ValueError(f"frame_ids must start with the target 0; got {self.frame_ids}")
+        self.depth_encoder = ResnetEncoder(cfg.num_layers, pretrained=cfg.pretrained, num_input_images=1,
+                                           width=cfg.width)
+        self.depth_decoder = DepthDecoder(self.depth_encoder.num_ch_enc, self.scales,
+                                          num_ch_dec=decoder_channels(cfg.width))
+        self.scale_net = None
+        if cfg.depth_factorization:
+            kw = dict(attention=cfg.scale_attention, head=cfg.scale_head, num_bins=cfg.scale_bins, d_max=cfg.d_max,
+                      dropout=cfg.scale_dropout)
+            if cfg.scale_net == "regressor":  # on the shared depth-encoder features (econv5)
+                kw.update(in_channels=self.depth_encoder.num_ch_enc[-1], width_mult=cfg.width / 64)
+            else:  # ScaleCNN / ScaleNet: own ResNet encoder on the image
+                kw.update(num_layers=18, width=cfg.width)
+            self.scale_net = build_scale_net(cfg.scale_net, **kw)
+        self.pose_net = ResidualPoseNet(cfg.num_layers, cfg.width, cfg.num_residual, cfg.pretrained,
+                                        cfg.residual_zero_init)
+
+    # ----------------------------------------------------------------------------------------------- depth
+    def _to_depth(self, disp: torch.Tensor, scale: torch.Tensor | None) -> torch.Tensor:
+        """sigma (N, 1, H, W) -> depth (N, 1, H, W) metres (see the module docstring)."""
+        if scale is None:
+            return disp_to_depth(disp, self.config.min_depth, self.config.max_depth)[1]
+        rel = disp_to_depth(disp, self.config.rel_min, 1.0)[1]  # (N, 1, H, W) in [rel_min, 1]
+        return scale.clamp_min(1e-3).view(-1, 1, 1, 1) * rel  # the bins start at 0: keep depth > 0
+
+    def depth_forward(self, images: torch.Tensor) -> dict:
+        """images (N, 3, H, W) in [0, 1] -> {("disp", s), ("depth", s) full-res metres, "scale", ...}."""
+        feats = self.depth_encoder(images)
+        out = dict(self.depth_decoder(feats))
+        scale = None
+        if self.scale_net is not None:
+            s_out = self.scale_net(feats if self.scale_net.uses_shared_features else images)
+            scale = s_out["scale"]  # (N, 1)
+            out["scale"] = scale
+            if s_out.get("probs") is not None:
+                out["scale_probs"] = s_out["probs"]
+            if s_out.get("attention") is not None:
+                out["attention"] = s_out["attention"]
+        H, W = images.shape[-2:]
+        for s in self.scales:
+            disp = out[("disp", s)]
+            if s:
+                disp = F.interpolate(disp, (H, W), mode="bilinear", align_corners=False)
+            out[("depth", s)] = self._to_depth(disp, scale)
+        return out
+
+    @torch.no_grad()
+    def predict_depth(self, images: torch.Tensor) -> torch.Tensor:
+        """Inference: images (B, 3, H, W) in [0, 1] -> depth (B, 1, H, W) metres (scale 0)."""
+        return self.depth_forward(images)[("depth", 0)]
+
+    # ----------------------------------------------------------------------------------------------- batch
+    def forward(self, inputs: dict, compute_source_depth: bool = True) -> dict:
+        target = inputs[("color_aug", 0, 0)]
+        B, _, H, W = target.shape
+        sources = [f for f in self.frame_ids if f != 0]
+        imgs = [target] + ([inputs[("color_aug", f, 0)] for f in sources] if compute_source_depth else [])
+        d = self.depth_forward(torch.cat(imgs))  # targets first, then each source: (B * n, ...)
+        outputs = {}
+        for s in self.scales:
+            outputs[("disp", s)] = d[("disp", s)][:B]
+            outputs[("depth", 0, s)] = d[("depth", s)][:B]
+        for key in ("scale", "scale_probs", "attention"):
+            if key in d:
+                outputs[key] = d[key][:B]
+        if compute_source_depth:
+            for j, f in enumerate(sources):
+                outputs[("depth_src", f)] = d[("depth", 0)][B * (j + 1):B * (j + 2)]
+        if not sources:
+            return outputs
+
+        # all sources in one batch: (B * n_src, ...)
+        n = len(sources)
+        K, inv_K = inputs[("K", 0)].repeat(n, 1, 1), inputs[("inv_K", 0)].repeat(n, 1, 1)
+        later = torch.tensor([f > 0 for f in sources], device=target.device).repeat_interleave(B)
+        src_aug = torch.cat([inputs[("color_aug", f, 0)] for f in sources])
+        pose = self.pose_net(target.repeat(n, 1, 1, 1), src_aug, later,
+                             outputs[("depth", 0, 0)].repeat(n, 1, 1, 1), K, inv_K)
+        src = torch.cat([inputs[("color", f, 0)] for f in sources])
+        for j, f in enumerate(sources):
+            sl = slice(B * j, B * (j + 1))
+            outputs[("T", f)] = pose["T"][sl]
+            outputs[("T_init", f)] = pose["T_init"][sl]
+            for i, (A, V) in enumerate(zip(pose["T_res"], pose["views"])):
+                outputs[("T_res", f, i)] = A[sl]
+                outputs[("color_stage", f, i)] = V[sl]
+        for s in self.scales:
+            warped, _ = warp(src, outputs[("depth", 0, s)].repeat(n, 1, 1, 1), pose["T"], K, inv_K)
+            for j, f in enumerate(sources):
+                outputs[("color", f, s)] = warped[B * j:B * (j + 1)]
+        return outputs

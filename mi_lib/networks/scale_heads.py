@@ -1,0 +1,76 @@
+"""Scale regression heads, MonoIndoor Sec. 3.2 "Probabilistic Scale Regression Head" (Eq. 11) and the direct
+regression alternative the paper found unstable (ablation Sec. 4.1.1, Table "Prob. Reg." column).
+
+The global scale S (B, 1) is in metres: the depth of the far point (the relative depth map lies in (d_min_rel, 1]).
+Both heads return ``(S (B, 1), probs (B, num_bins) or None)``.
+"""
+from __future__ import annotations
+
+import math
+from typing import Optional, Tuple
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+
+class ProbabilisticScaleHead(nn.Module):
+    """Eq. 11: ``S = sum_s s * softmax(S~)_s`` over bins ``s = linspace(0, d_max, num_bins)`` (with the defaults
+    exactly the integer bins 0, 1, ..., D_max = 10 of the paper).
+
+    The logits S~ come from one FC layer ``in_features -> num_bins`` (the third FC of the regressor). Weights start at
+    N(0, 1e-3^2) and bias at 0, so the initial distribution is near-uniform and S ~ d_max / 2.
+
+    ``forward(x (B, in_features))`` -> ``(S (B, 1) in [0, d_max], probs (B, num_bins) summing to 1)``.
+    ``bins`` is a buffer ``(num_bins,)``.
+    """
+
+    def __init__(self, in_features: int, num_bins: int = 11, d_max: float = 10.0):
+        super().__init__()
+        if int(num_bins) < 2:
+            raise ValueError(f"num_bins must be >= 2, got {num_bins!r}")
+        if not d_max > 0:
+            raise ValueError(f"d_max must be > 0, got {d_max!r}")
+        self.num_bins = int(num_bins)
+        self.d_max = float(d_max)
+        self.fc = nn.Linear(int(in_features), self.num_bins)
+        nn.init.normal_(self.fc.weight, std=1e-3)
+        nn.init.zeros_(self.fc.bias)
+        self.register_buffer("bins", torch.linspace(0.0, self.d_max, self.num_bins))
+
+    def forward(self, x: torch.Tensor) -> Tuple[torch.Tensor, Optional[torch.Tensor]]:
+        probs = torch.softmax(self.fc(x), dim=1)  # (B, NB)
+        scale = (probs * self.bins.to(probs.dtype)).sum(1, keepdim=True)  # (B, 1)
+        return scale, probs
+
+
+class DirectScaleHead(nn.Module):
+    """Direct regression ``S = softplus(fc(x)) + eps`` (positive). The bias starts at ``softplus^-1(d_max / 2)`` and
+    the weights at N(0, 1e-3^2), so the initial S ~ d_max / 2.
+
+    ``forward(x (B, in_features))`` -> ``(S (B, 1) > 0, None)``.
+    """
+
+    def __init__(self, in_features: int, d_max: float = 10.0, eps: float = 1e-3):
+        super().__init__()
+        if not d_max > 0:
+            raise ValueError(f"d_max must be > 0, got {d_max!r}")
+        self.d_max = float(d_max)
+        self.eps = float(eps)
+        self.fc = nn.Linear(int(in_features), 1)
+        nn.init.normal_(self.fc.weight, std=1e-3)
+        target = self.d_max / 2 - self.eps
+        with torch.no_grad():
+            self.fc.bias.fill_(target + math.log(-math.expm1(-target)))  # softplus^-1(target), stable form
+
+    def forward(self, x: torch.Tensor) -> Tuple[torch.Tensor, Optional[torch.Tensor]]:
+        return F.softplus(self.fc(x)) + self.eps, None  # (B, 1)
+
+
+def build_head(head: str, in_features: int, num_bins: int = 11, d_max: float = 10.0) -> nn.Module:
+    """``head="prob"`` -> ``ProbabilisticScaleHead``; ``head="direct"`` -> ``DirectScaleHead``."""
+    if head == "prob":
+        return ProbabilisticScaleHead(in_features, num_bins=num_bins, d_max=d_max)
+    if head == "direct":
+        return DirectScaleHead(in_features, d_max=d_max)
+    raise ValueError(f"head must be 'prob' or 'direct', got {head!r}")

@@ -1,0 +1,108 @@
+"""Residual pose estimation (MonoIndoor Sec. 3.3, Eq. 9-12).
+
+Frame conventions (``mi_lib.geometry``): ``T_src_tgt`` maps target-camera points to source-camera points, which is
+what ``warp`` needs (the paper's ``T_{t->t'} = T^{-1}_{t'->t}``). Compose right to left.
+
+* Stage 0, the initial PoseNet, sees (I_t, I_src) in temporal order and predicts ``A_0 = T_src_tgt`` (inverted
+  for an earlier source, as Monodepth2). Warping the source with it gives the first virtual view
+  ``V_1 = I_src<proj(D_t, A_0)>`` (Eq. 9).
+* ``V_i`` is the source re-rendered as if seen from a virtual camera ``v_i``: the one that would coincide with the
+  target if all poses so far were right. The residual PoseNet i sees (I_t, V_i) and predicts
+  ``A_i = T_vi_tgt``, target-camera points -> virtual-camera-i points; the next view is
+  ``V_{i+1} = V_i<proj(D_t, A_i)>`` (Eq. 10-11, the paper's ``T^{res -1}_{t'_i -> t}``).
+* Since ``A_0 = T_src_v1`` and ``A_i = T_vi_v(i+1)`` with ``v_(k+1)`` the target itself, the final pose is the
+  product (Eq. 12, ``T_{t->t'} = T^{-1}_{t'_0->t} ... T^{-1}_{t'_k->t}``)::
+
+      T_src_tgt = A_0 @ A_1 @ ... @ A_k
+
+  Example: an initial pose spoiled by an error E, ``A_0 = T_gt @ E``, is corrected exactly by ``A_1 = E^-1``.
+
+The intermediate views are warps of warps, as the paper writes them (they are the residual nets' inputs and the
+"intermediate synthesized views" figure); the training loss warps the *original* source once with the final
+composed pose.
+"""
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from .geometry import pose_vec_to_mat, warp
+from .networks import PoseDecoder, ResnetEncoder
+
+__all__ = ["ResidualPoseNet", "compose_residual"]
+
+
+def compose_residual(A0: torch.Tensor, residuals) -> torch.Tensor:
+    """Eq. 12: ``T_src_tgt = A_0 @ A_1 @ ... @ A_k``. A0 (B, 4, 4); residuals: sequence of (B, 4, 4) ``T_vi_tgt``."""
+    T = A0
+    for A in residuals:
+        T = T @ A
+    return T
+
+
+class ResidualPoseNet(nn.Module):
+    """Initial PoseNet plus ``num_residual`` residual PoseNets sharing one pose encoder (appendix, "Network Details").
+
+    Args:
+        num_layers, width, pretrained: the shared two-image ResNet pose encoder.
+        num_residual: k, the number of residual blocks (0 = Monodepth2's single PoseNet).
+        zero_init_residual: residual heads start at the identity pose (the initial estimate is kept at first).
+    """
+
+    def __init__(self, num_layers: int = 18, width: int = 64, num_residual: int = 1, pretrained: bool = False,
+                 zero_init_residual: bool = True):
+        super().__init__()
+        self.encoder = ResnetEncoder(num_layers, pretrained=pretrained, num_input_images=2, width=width)
+        hidden = max(16, 256 * width // 64)
+        self.decoder = PoseDecoder(self.encoder.num_ch_enc, 1, 1, hidden=hidden)
+        self.residual_decoders = nn.ModuleList(
+            PoseDecoder(self.encoder.num_ch_enc, 1, 1, zero_init=zero_init_residual, hidden=hidden)
+            for _ in range(num_residual))
+
+    @property
+    def num_residual(self) -> int:
+        return len(self.residual_decoders)
+
+    def initial(self, target: torch.Tensor, source: torch.Tensor, later: torch.Tensor) -> torch.Tensor:
+        """Stage 0. target, source: (B, 3, H, W); later: (B,) bool, True when the source comes after the target.
+
+        Returns ``A_0 = T_src_tgt`` (B, 4, 4): pairs are fed in temporal order and the pose is inverted for earlier
+        sources, as Monodepth2 does.
+        """
+        l4 = later.view(-1, 1, 1, 1)
+        first, second = torch.where(l4, target, source), torch.where(l4, source, target)
+        aa, t = self.decoder(self.encoder(torch.cat([first, second], 1)))  # (B, 1, 1, 3) each
+        T_fwd = pose_vec_to_mat(aa[:, 0], t[:, 0])  # T_second_first
+        T_inv = pose_vec_to_mat(aa[:, 0], t[:, 0], invert=True)
+        return torch.where(later.view(-1, 1, 1), T_fwd, T_inv)
+
+    def residual(self, i: int, target: torch.Tensor, virtual: torch.Tensor) -> torch.Tensor:
+        """Residual block i on (I_t, V_i) -> ``A_i = T_vi_tgt`` (B, 4, 4)."""
+        aa, t = self.residual_decoders[i](self.encoder(torch.cat([target, virtual], 1)))
+        return pose_vec_to_mat(aa[:, 0], t[:, 0])
+
+    def forward(self, target: torch.Tensor, source: torch.Tensor, later: torch.Tensor, depth: torch.Tensor | None,
+                K: torch.Tensor, inv_K: torch.Tensor) -> dict:
+        """Estimate ``T_src_tgt`` for a batch of (target, source) pairs.
+
+        Args:
+            target, source: (B, 3, H, W) images in [0, 1] (the network inputs, e.g. colour-augmented).
+            later: (B,) bool, source after target in time.
+            depth: (B, 1, H, W) target depth, metres (needed when num_residual > 0).
+            K, inv_K: (B, 4, 4) intrinsics at (H, W).
+        Returns:
+            dict with "T" (B, 4, 4) the final composed ``T_src_tgt`` (Eq. 12), "T_init" ``A_0``,
+            "T_res" list of ``A_i``, "views" list of the intermediate synthesized views ``V_1..V_k`` (B, 3, H, W).
+        """
+        A0 = self.initial(target, source, later)
+        out = {"T_init": A0, "T_res": [], "views": []}
+        if self.num_residual and depth is None:
+            raise ValueError("residual pose estimation needs the target depth (B, 1, H, W)")
+        view, A = source, A0
+        for i in range(self.num_residual):
+            view, _ = warp(view, depth, A, K, inv_K)  # V_{i+1} = V_i<proj(D_t, A_i)>, with V_0 = I_src
+            out["views"].append(view)
+            A = self.residual(i, target, view)
+            out["T_res"].append(A)
+        out["T"] = compose_residual(A0, out["T_res"])
+        return out

@@ -1,0 +1,214 @@
+"""Training (Sec. 4 "Implementation Details"): Adam, 1e-4 then 1e-5 after epoch 20, 40 epochs, Eq. 7 loss.
+
+``python -m mi_lib.train --preset full --config nyu_full --set train.batch_size=8 ...`` (thin CLI over ``train``).
+Checkpoints are atomic and resume exactly (weights, optimiser, scheduler, RNG, epoch/step, data order); Ctrl-C
+saves and exits; a non-finite loss stops with the step and term named. ``torchrun --nproc_per_node=N -m
+mi_lib.train ...`` trains data-parallel (DistributedSampler-style sharding, rank-0 logging and checkpoints).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import random
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+import yaml
+from tqdm.auto import tqdm
+
+from . import losses
+from .checkpoint import CheckpointError, build_model, load_checkpoint, load_state_strict, save_checkpoint, set_rng_state
+from .config import Config, config_to_dict, resolve
+from .data.loader import EpochSampler, make_dataset, make_loader, to_device
+from .logging import MetricsLog
+from .validate import validate
+
+__all__ = ["train", "main", "seed_everything", "pick_device", "LOSS_TERMS"]
+
+LOSS_TERMS = ("loss", "photometric", "smoothness", "consistency", "automask_frac")
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def pick_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError("train.device=cuda was asked for but no CUDA device is available")
+    return torch.device(name)
+
+
+def _lr_at(cfg: Config, epoch: int) -> float:
+    """The paper's schedule as a pure function of the epoch (decay applied after the listed epochs)."""
+    return cfg.train.lr * cfg.train.lr_decay ** sum(epoch >= e for e in cfg.train.lr_decay_epochs)
+
+
+def _dist_info():
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    return world, int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0"))
+
+
+class NonFiniteLoss(RuntimeError):
+    pass
+
+
+def train(cfg: Config, resume: bool = True, progress: bool = True, callback=None) -> dict:
+    """Train ``cfg`` into ``cfg.train.out_dir`` (last.pt, config.yaml, log.csv). Returns a summary dict.
+
+    ``callback(step, terms)`` is called after every logged step (the notebooks draw live loss curves with it).
+    Resumes from ``out_dir/last.pt`` when present and ``resume``.
+    """
+    tc = cfg.train
+    world, rank, local_rank = _dist_info()
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+    device = pick_device(tc.device)
+    if device.type == "cuda" and world > 1:
+        device = torch.device("cuda", local_rank)
+        torch.cuda.set_device(device)
+    if tc.threads and device.type == "cpu":
+        torch.set_num_threads(tc.threads)
+    seed_everything(tc.seed)
+    out = Path(tc.out_dir)
+    is_main = rank == 0
+    if is_main:
+        out.mkdir(parents=True, exist_ok=True)
+        tmp = out / ".config.yaml.tmp"
+        tmp.write_text(yaml.safe_dump(config_to_dict(cfg), sort_keys=False))
+        os.replace(tmp, out / "config.yaml")
+
+    train_set = make_dataset(cfg, "train")
+    val_set = make_dataset(cfg, "val") if tc.val_every >= 0 else None
+    model = build_model(cfg).to(device)
+    if tc.init_from:
+        load_state_strict(model, load_checkpoint(tc.init_from)["model"], tc.init_from)
+    optimizer = torch.optim.Adam(model.parameters(), lr=tc.lr)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda e: _lr_at(cfg, e) / tc.lr)
+    epoch, step = 0, 0
+    ckpt_path = out / "last.pt"
+    if resume and ckpt_path.is_file():
+        ckpt = load_checkpoint(ckpt_path, map_location=device)
+        load_state_strict(model, ckpt["model"], ckpt_path)
+        optimizer.load_state_dict(ckpt["optimizer"])
+        scheduler.load_state_dict(ckpt["scheduler"])
+        epoch, step = ckpt["epoch"], ckpt["step"]
+        set_rng_state(ckpt["rng"])
+    ddp = model
+    if world > 1:
+        ddp = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda"
+                                                        else None)
+    sampler = EpochSampler(len(train_set), tc.seed, world, rank)
+    steps_per_epoch = len(sampler) // tc.batch_size
+    if steps_per_epoch == 0:
+        raise ValueError(f"the training set has {len(train_set)} samples, fewer than one batch of {tc.batch_size}")
+    total = tc.epochs * steps_per_epoch if tc.max_steps <= 0 else min(tc.max_steps, tc.epochs * steps_per_epoch)
+    log = MetricsLog(out / "log.csv") if is_main else None
+    scaler = torch.amp.GradScaler("cuda", enabled=tc.amp and device.type == "cuda")
+    weights = dict(frame_ids=cfg.model.frame_ids, scales=cfg.model.scales, tau=tc.tau, gamma=tc.gamma,
+                   alpha=tc.alpha, min_reprojection=tc.min_reprojection, automask=tc.automask)
+    t_start, stopped = time.time(), "done"
+    bar = tqdm(total=total, initial=step, desc=f"train {cfg.preset}", disable=not (progress and is_main),
+               dynamic_ncols=True)
+    running = {}
+    try:
+        while step < total:
+            sampler.set_epoch(epoch, skip=(step - epoch * steps_per_epoch) * tc.batch_size)
+            loader = make_loader(train_set, sampler, tc.batch_size, tc.num_workers, epoch, tc.seed)
+            model.train()
+            for batch in loader:
+                batch = to_device(batch, device)
+                with torch.autocast(device.type, enabled=tc.amp and device.type == "cuda"):
+                    outputs = ddp(batch, compute_source_depth=tc.gamma > 0)
+                    terms = losses.total(batch, outputs, **weights)
+                for k in ("loss", "photometric", "smoothness", "consistency"):
+                    if k in terms and not torch.isfinite(terms[k]):
+                        raise NonFiniteLoss(f"non-finite loss at step {step + 1}: term {k!r} = "
+                                            f"{terms[k].item()}; the last good checkpoint is {ckpt_path}")
+                optimizer.zero_grad(set_to_none=True)
+                scaler.scale(terms["loss"]).backward()
+                scaler.step(optimizer)
+                scaler.update()
+                step += 1
+                bar.update(1)
+                for k in LOSS_TERMS:
+                    if k in terms:
+                        running[k] = running.get(k, 0.0) + float(terms[k].detach())
+                if step % tc.log_every == 0 or step == total:
+                    n = tc.log_every if step % tc.log_every == 0 else (step % tc.log_every)
+                    row = {k: v / n for k, v in running.items()}
+                    running = {}
+                    bar.set_postfix({k: f"{v:.4f}" for k, v in row.items() if k != "automask_frac"})
+                    if log:
+                        log.write(step=step, epoch=epoch, split="train", lr=optimizer.param_groups[0]["lr"],
+                                  seconds=round(time.time() - t_start, 1), **row)
+                    if callback:
+                        callback(step, row)
+                if tc.val_every > 0 and step % tc.val_every == 0 and val_set is not None and is_main:
+                    log.write(step=step, epoch=epoch, split="val", **validate(model, val_set, device))
+                if is_main and (step % tc.ckpt_every == 0):
+                    save_checkpoint(ckpt_path, model, cfg, optimizer, scheduler, epoch, step)
+                if tc.max_minutes > 0 and time.time() - t_start > tc.max_minutes * 60:
+                    stopped = "time budget"
+                    raise StopIteration
+                if step >= total:
+                    break
+            if step % steps_per_epoch == 0 or step >= total:
+                if step % steps_per_epoch == 0:
+                    epoch += 1
+                    scheduler.step()  # after the epoch's optimiser steps: the decay lands exactly at epoch 20
+                if tc.val_every == 0 and val_set is not None and is_main:
+                    log.write(step=step, epoch=epoch, split="val", **validate(model, val_set, device))
+    except StopIteration:
+        pass
+    except KeyboardInterrupt:
+        stopped = "interrupted"
+    finally:
+        bar.close()
+    if is_main and stopped != "non-finite":
+        save_checkpoint(ckpt_path, model, cfg, optimizer, scheduler, epoch, step)
+    if world > 1:
+        dist.barrier()
+    return {"step": step, "epoch": epoch, "stopped": stopped, "checkpoint": str(ckpt_path),
+            "seconds": time.time() - t_start, "model": model}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m mi_lib.train", description=__doc__.splitlines()[0])
+    p.add_argument("--preset", default=None, help="named preset(s), comma-separated (e.g. full or rp,tiny)")
+    p.add_argument("--config", default=None, help="experiment YAML: a path or a name in mi_lib/configs/")
+    p.add_argument("--data", default=None, help="synthetic | nyu | euroc | 7scenes | tum | folder")
+    p.add_argument("--root", default=None, help="dataset root folder")
+    p.add_argument("--out", default=None, help="output folder (train.out_dir)")
+    p.add_argument("--no-resume", action="store_true", help="start from scratch even if out/last.pt exists")
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="overrides, e.g. train.lr=1e-4")
+    a = p.parse_args(argv)
+    try:
+        over = list(a.set)
+        if a.data:
+            over.append(f"data.name={a.data}")
+        if a.root:
+            over.append(f"data.root={a.root}")
+        if a.out:
+            over.append(f"train.out_dir={a.out}")
+        cfg = resolve(a.preset or ("full" if not a.config else None), a.config, over)
+        summary = train(cfg, resume=not a.no_resume)
+    except (ValueError, FileNotFoundError, CheckpointError, NonFiniteLoss) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if int(os.environ.get("RANK", "0")) == 0:
+        print(f"{summary['stopped']}: step {summary['step']}, epoch {summary['epoch']}, "
+              f"{summary['seconds']:.0f} s, checkpoint {summary['checkpoint']}")
+    return 0 if summary["stopped"] != "interrupted" else 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
