@@ -240,6 +240,14 @@ def depth_consistency_loss(
     return torch.where(valid, diff, torch.zeros_like(diff)).sum() / valid.sum().clamp_min(1).to(diff.dtype)
 
 
+def _get(d: Mapping, key, name: str) -> torch.Tensor:
+    """d[key] as at least float32 (SSIM statistics and E[x^2] - mu^2 are unreliable in half precision)."""
+    if key not in d:
+        raise ValueError(f"total: {name} has no key {key!r} (needed for the requested frame_ids/scales)")
+    x = d[key]
+    return x.float() if x.dtype in (torch.float16, torch.bfloat16) else x
+
+
 def total(
     inputs: Mapping,
     outputs: Mapping,
@@ -263,11 +271,14 @@ def total(
     ``inputs[("inv_K", 0)]``, averaged over valid pixels then over sources; 0 when
     gamma == 0 or any of those keys is absent.
 
+    Half-precision tensors (e.g. from ``torch.autocast``) are upcast to float32 and autocast is
+    disabled inside, so the loss is always computed in float32 or float64.
+
     Returns:
         dict with scalars "loss" (to backprop) = photometric + tau * smoothness + gamma * consistency,
         "photometric" (mean over scales), "smoothness" (mean over scales of L_s / 2**s, unweighted
-        by tau), "consistency" (L_c), "automask_frac" (detached fraction of scale-0 pixels where an
-        identity error won), and per-scale "loss/{s}" (Monodepth2's per-scale loss) and
+        by tau), "consistency" (L_c), "automask_frac" (detached fraction of pixels where an identity
+        error won, at the first scale), and per-scale "loss/{s}" (Monodepth2's per-scale loss) and
         "photometric/{s}".
     """
     sources = [f for f in frame_ids if f != 0]
@@ -275,11 +286,17 @@ def total(
         raise ValueError(f"total: frame_ids must contain at least one source besides 0, got {tuple(frame_ids)}")
     if not scales:
         raise ValueError("total: scales must be non-empty")
-    target = inputs[("color", 0, 0)]  # (B, 3, H, W)
+    target = _get(inputs, ("color", 0, 0), "inputs")  # (B, 3, H, W)
+    with torch.autocast(target.device.type, enabled=False):
+        return _total(inputs, outputs, sources, scales, tau, gamma, alpha, min_reprojection, automask, target)
+
+
+def _total(inputs, outputs, sources, scales, tau, gamma, alpha, min_reprojection, automask, target):
+    """Body of :func:`total` (autocast disabled)."""
     identity = None
     if automask:
         identity = torch.cat(
-            [photometric_error(inputs[("color", f, 0)], target, alpha) for f in sources], 1
+            [photometric_error(_get(inputs, ("color", f, 0), "inputs"), target, alpha) for f in sources], 1
         )  # (B, S, H, W), the same at every scale (source_scale = 0)
 
     out: dict[str, torch.Tensor] = {}
@@ -287,13 +304,14 @@ def total(
     automask_frac = None
     for s in scales:
         reproj = torch.cat(
-            [photometric_error(outputs[("color", f, s)], target, alpha) for f in sources], 1
+            [photometric_error(_get(outputs, ("color", f, s), "outputs"), target, alpha) for f in sources], 1
         )  # (B, S, H, W)
         per_pixel, mask = _min_reprojection(
             reproj, identity, automask=automask, min_reprojection=min_reprojection
         )
         photo = per_pixel.mean()
-        smooth = smoothness_loss(outputs[("disp", s)], inputs[("color", 0, s)]) / (2 ** s)
+        disp, color = _get(outputs, ("disp", s), "outputs"), _get(inputs, ("color", 0, s), "inputs")
+        smooth = smoothness_loss(disp, color) / (2 ** s)
         if automask_frac is None:
             automask_frac = 1.0 - mask.detach().to(photo.dtype).mean() if automask else photo.new_zeros(())
         photo_terms.append(photo)
@@ -310,8 +328,9 @@ def total(
         if have and all(("depth_src", f) in outputs and ("T", f) in outputs for f in sources):
             terms = [
                 depth_consistency_loss(
-                    outputs[depth_key], outputs[("depth_src", f)], outputs[("T", f)],
-                    inputs[("K", 0)], inputs[("inv_K", 0)],
+                    _get(outputs, depth_key, "outputs"), _get(outputs, ("depth_src", f), "outputs"),
+                    _get(outputs, ("T", f), "outputs"), _get(inputs, ("K", 0), "inputs"),
+                    _get(inputs, ("inv_K", 0), "inputs"),
                 )
                 for f in sources
             ]
