@@ -114,9 +114,25 @@ def config_to_dict(cfg: Config) -> dict:
     return dataclasses.asdict(cfg)
 
 
-def _coerce(value, current):
-    if isinstance(current, tuple):
-        return tuple(value)
+def _coerce(value, current, key: str = ""):
+    """Give ``value`` the type of the field's current value (YAML reads 3e-4 as a string, lists as lists)."""
+    try:
+        if isinstance(current, tuple):
+            return tuple(value) if isinstance(value, (list, tuple)) else (value,)
+        if isinstance(current, bool):
+            if isinstance(value, str):
+                if value.lower() not in ("true", "false", "1", "0", "yes", "no"):
+                    raise ValueError
+                return value.lower() in ("true", "1", "yes")
+            return bool(value)
+        if isinstance(current, float):
+            return float(value)
+        if isinstance(current, int):
+            if isinstance(value, float) and not value.is_integer():
+                raise ValueError
+            return int(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"config key {key!r} expects a {type(current).__name__}; got {value!r}") from None
     return value
 
 
@@ -141,7 +157,7 @@ def _set(cfg: Config, dotted: str, value) -> None:
     names = {f.name for f in dataclasses.fields(section)}
     if parts[1] not in names:
         raise ValueError(f"unknown config key {dotted!r}; {parts[0]} has {sorted(names)}")
-    setattr(section, parts[1], _coerce(value, getattr(section, parts[1])))
+    setattr(section, parts[1], _coerce(value, getattr(section, parts[1]), dotted))
 
 
 def apply_overrides(cfg: Config, overrides) -> Config:

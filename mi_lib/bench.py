@@ -1,0 +1,157 @@
+"""Benchmarks (``make bench`` = ``python -m mi_lib.bench``): printed tables, never timed tests.
+
+1. The Monodepth2-equivalent training step (ResNet-18 depth + pose, frames 0/-1/+1, 4 scales, all losses, Adam):
+   seconds/step, images/s, peak memory, at 256x320 batch 4 and 96x128 batch 8.
+2. Every preset's step time relative to ``monodepth2`` (256x320 batch 4), parameter counts, tiny vs ResNet-18.
+3. Depth-network inference images/s.
+4. Synthetic rendering frames/s (128x160, 256x320) and data-loader samples/s with 0 and 2 workers.
+Runs unchanged on CUDA (``--device cuda``), where peak memory is torch.cuda.max_memory_allocated.
+"""
+from __future__ import annotations
+
+import argparse
+import resource
+import sys
+import time
+
+import numpy as np
+import torch
+
+from . import losses
+from .checkpoint import build_model
+from .config import resolve
+from .data.common import make_sample
+
+__all__ = ["fake_batch", "time_train_step", "time_inference", "main"]
+
+
+def fake_batch(batch_size: int, height: int, width: int, device, frame_ids=(0, -1, 1), seed: int = 0) -> dict:
+    """A batch in the sample layout from smooth random images (for timing only)."""
+    rng = np.random.default_rng(seed)
+    K = np.array([[0.8 * width, 0, width / 2], [0, 0.8 * width, height / 2], [0, 0, 1]])
+    base = rng.random((height // 8, width // 8, 3))
+    samples = []
+    for _ in range(batch_size):
+        frames = {f: (np.kron(np.roll(base, f, axis=1), np.ones((8, 8, 1))) * 255).astype(np.uint8) for f in frame_ids}
+        samples.append(make_sample(frames, K, height, width))
+    return {k: torch.stack([s[k] for s in samples]).to(device) for k in samples[0]}
+
+
+def _peak_mb(device) -> float:
+    if device.type == "cuda":
+        return torch.cuda.max_memory_allocated(device) / 2 ** 20
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # process high-water mark (Linux: KiB)
+
+
+def _sync(device):
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def time_train_step(preset: str, batch_size: int, height: int, width: int, device, steps: int = 3,
+                    warmup: int = 1) -> dict:
+    cfg = resolve(preset, overrides={"data.height": height, "data.width": width})
+    model = build_model(cfg).to(device).train()
+    opt = torch.optim.Adam(model.parameters(), lr=1e-4)
+    batch = fake_batch(batch_size, height, width, device, cfg.model.frame_ids)
+    if device.type == "cuda":
+        torch.cuda.reset_peak_memory_stats(device)
+    times = []
+    for i in range(warmup + steps):
+        _sync(device)
+        t = time.perf_counter()
+        out = model(batch, compute_source_depth=cfg.train.gamma > 0)
+        loss = losses.total(batch, out, frame_ids=cfg.model.frame_ids, scales=cfg.model.scales)["loss"]
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        _sync(device)
+        if i >= warmup:
+            times.append(time.perf_counter() - t)
+    sec = float(np.median(times))
+    return {"preset": preset, "size": f"{height}x{width}", "batch": batch_size, "s_per_step": sec,
+            "img_per_s": batch_size / sec, "peak_mb": _peak_mb(device),
+            "params_m": sum(p.numel() for p in model.parameters()) / 1e6}
+
+
+@torch.no_grad()
+def time_inference(preset: str, batch_size: int, height: int, width: int, device, reps: int = 5) -> float:
+    model = build_model(resolve(preset)).to(device).eval()
+    x = torch.rand(batch_size, 3, height, width, device=device)
+    model.predict_depth(x)
+    _sync(device)
+    t = time.perf_counter()
+    for _ in range(reps):
+        model.predict_depth(x)
+    _sync(device)
+    return batch_size * reps / (time.perf_counter() - t)
+
+
+def _table(rows, cols, fmt) -> str:
+    head = " ".join(f"{c:>12}" for c in cols)
+    body = [" ".join(f"{fmt.get(c, '{}').format(r[c]):>12}" for c in cols) for r in rows]
+    return "\n".join([head] + body)
+
+
+def bench_data(quick: bool) -> None:
+    try:
+        from .data.synthetic import SyntheticDataset, bench_render
+    except ImportError as e:
+        print(f"(synthetic world not available: {e})")
+        return
+    print("\n## Synthetic rendering (furnished room)")
+    for h, w in ((128, 160), (256, 320)):
+        print(f"{h}x{w}: {bench_render(h, w, 10 if quick else 40):.1f} frames/s")
+    from torch.utils.data import DataLoader
+    print("\n## Data loader (96x128, frames 0/-1/+1, 4 scales, colour aug, no cache)")
+    ds = SyntheticDataset(split="train", num_scenes=2, frames_per_scene=20, height=96, width=128, color_aug=True,
+                          flip=True, cache=False)
+    for workers in (0, 2):
+        dl = DataLoader(ds, batch_size=4, shuffle=True, num_workers=workers)
+        n, t = 0, time.perf_counter()
+        for b in dl:
+            n += 4
+            if n >= (16 if quick else 64):
+                break
+        print(f"num_workers={workers}: {n / (time.perf_counter() - t):.1f} samples/s")
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m mi_lib.bench", description=__doc__.splitlines()[0])
+    p.add_argument("--device", default="auto")
+    p.add_argument("--quick", action="store_true", help="fewer steps and presets")
+    p.add_argument("--only", default="", help="comma list of sections: step,presets,inference,data")
+    a = p.parse_args(argv)
+    device = torch.device("cuda" if a.device == "auto" and torch.cuda.is_available() else
+                          ("cpu" if a.device == "auto" else a.device))
+    only = set(a.only.split(",")) if a.only else {"step", "presets", "inference", "data"}
+    name = torch.cuda.get_device_name(device) if device.type == "cuda" else f"CPU, {torch.get_num_threads()} threads"
+    print(f"# mi_lib benchmark on {name}, torch {torch.__version__}")
+    steps = 2 if a.quick else 3
+    fmt = {"s_per_step": "{:.3f}", "img_per_s": "{:.1f}", "peak_mb": "{:.0f}", "params_m": "{:.2f}", "rel": "{:.2f}x"}
+    if "step" in only:
+        print("\n## Monodepth2-equivalent training step (ResNet-18, frames 0/-1/+1, 4 scales, all losses, Adam)")
+        rows = [time_train_step("monodepth2", 4, 256, 320, device, steps),
+                time_train_step("monodepth2", 8, 96, 128, device, steps)]
+        print(_table(rows, ["preset", "size", "batch", "s_per_step", "img_per_s", "peak_mb"], fmt))
+        print("(CPU peak memory is the process high-water mark so far)")
+    if "presets" in only:
+        print("\n## Presets at 256x320 batch 4, step time relative to monodepth2")
+        presets = ["monodepth2", "df", "rp", "full"] if a.quick else \
+            ["monodepth2", "df", "rp", "full", "rp2", "scalecnn", "scalenet", "monodepth2,tiny", "full,tiny"]
+        rows = [time_train_step(pr, 4, 256, 320, device, steps) for pr in presets]
+        base = rows[0]["s_per_step"]
+        for r in rows:
+            r["rel"] = r["s_per_step"] / base
+        print(_table(rows, ["preset", "params_m", "s_per_step", "rel", "img_per_s"], fmt))
+    if "inference" in only:
+        print("\n## Depth inference (predict_depth), images/s")
+        for pr, (h, w) in (("full", (256, 320)), ("full,tiny", (256, 320)), ("full,tiny", (96, 128))):
+            print(f"{pr:>12} {h}x{w} batch 4: {time_inference(pr, 4, h, w, device):.1f} img/s")
+    if "data" in only:
+        bench_data(a.quick)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

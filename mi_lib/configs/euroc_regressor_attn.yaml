@@ -1,0 +1,4 @@
+# EuRoC ablation row (Tables 1, 2): preset regressor_attn, otherwise as euroc_full.
+base: euroc_full
+preset: regressor_attn
+train: {out_dir: runs/euroc_regressor_attn}

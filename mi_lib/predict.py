@@ -1,0 +1,113 @@
+"""Depth prediction on an image, a folder of images or a video (Sec. 3.2: depth = S x relative depth).
+
+``python -m mi_lib.predict PATH [--checkpoint CKPT | --shipped full] [--out DIR]`` writes, per frame, a colourised
+``<name>_depth.png`` and the raw ``<name>_depth.npy`` (metres; up to the monocular scale ambiguity for models
+trained from video alone).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+__all__ = ["predict_image", "iter_frames", "predict_path", "main"]
+
+IMAGE_EXT = {".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".tif", ".tiff"}
+VIDEO_EXT = {".mp4", ".avi", ".mov", ".mkv", ".webm"}
+
+
+@torch.no_grad()
+def predict_image(model, rgb: np.ndarray, height: int, width: int, device="cpu") -> np.ndarray:
+    """(H0, W0, 3) uint8 RGB -> (H0, W0) float32 depth (metres), predicted at (height, width), resized back."""
+    from .data.common import check_resolution
+    check_resolution(height, width)
+    x = cv2.resize(rgb, (width, height), interpolation=cv2.INTER_AREA).astype(np.float32) / 255.0
+    x = torch.from_numpy(x.transpose(2, 0, 1))[None].to(device)
+    d = model.predict_depth(x)[0, 0].cpu().numpy()
+    return cv2.resize(d, (rgb.shape[1], rgb.shape[0]), interpolation=cv2.INTER_LINEAR)
+
+
+def iter_frames(path):
+    """Yield (name, RGB uint8) from an image file, a folder of images (sorted) or a video file."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"input not found: {path}")
+    if path.is_dir():
+        files = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_EXT)
+        if not files:
+            raise ValueError(f"no images ({', '.join(sorted(IMAGE_EXT))}) in folder {path}")
+    elif path.suffix.lower() in VIDEO_EXT:
+        cap = cv2.VideoCapture(str(path))
+        i = 0
+        while True:
+            ok, bgr = cap.read()
+            if not ok:
+                break
+            yield f"{path.stem}_{i:06d}", cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+            i += 1
+        cap.release()
+        if i == 0:
+            raise ValueError(f"video {path} has no readable frames")
+        return
+    else:
+        files = [path]
+    for f in files:
+        bgr = cv2.imread(str(f), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise ValueError(f"cannot read image {f} (corrupt or not an image)")
+        yield f.stem, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def _write_png(path: Path, rgb: np.ndarray) -> None:
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    cv2.imwrite(str(tmp), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    os.replace(tmp, path)
+
+
+def predict_path(model, path, out_dir, height: int, width: int, device="cpu", progress: bool = True) -> int:
+    """Predict every frame of ``path`` into ``out_dir``; returns the number of frames written."""
+    from .viz import colorize_depth
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    n = 0
+    for name, rgb in tqdm(iter_frames(path), desc="predict", disable=not progress, unit="frame"):
+        depth = predict_image(model, rgb, height, width, device)
+        _write_png(out / f"{name}_depth.png", colorize_depth(depth))
+        tmp = out / f".{name}_depth.tmp.npy"
+        np.save(tmp, depth.astype(np.float32))
+        os.replace(tmp, out / f"{name}_depth.npy")
+        n += 1
+    return n
+
+
+def main(argv=None) -> int:
+    from .checkpoint import CheckpointError, load_model, shipped_checkpoint
+    p = argparse.ArgumentParser(prog="python -m mi_lib.predict", description=__doc__.splitlines()[0])
+    p.add_argument("path", help="an image, a folder of images, or a video")
+    p.add_argument("--checkpoint", default=None, help="a checkpoint from mi_lib.train")
+    p.add_argument("--shipped", default="full", help="name of a shipped checkpoint (used without --checkpoint)")
+    p.add_argument("--out", default="runs/predict")
+    p.add_argument("--height", type=int, default=0, help="network input height (default: the training height)")
+    p.add_argument("--width", type=int, default=0)
+    a = p.parse_args(argv)
+    try:
+        ckpt = a.checkpoint or shipped_checkpoint(a.shipped)
+        model, cfg = load_model(ckpt)
+        device = "cuda" if torch.cuda.is_available() else "cpu"
+        model.to(device)
+        n = predict_path(model, a.path, a.out, a.height or cfg.data.height, a.width or cfg.data.width, device)
+    except (ValueError, FileNotFoundError, CheckpointError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {n} depth maps to {a.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,38 @@
+"""The project frame: dependencies agree between pyproject.toml and environment.yml; README names the commands."""
+import re
+import tomllib
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _names(reqs):
+    return {re.split(r"[<>=!~\[ ]", r, maxsplit=1)[0].lower() for r in reqs}
+
+
+def test_environment_yml_matches_pyproject():
+    pp = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    want = {r.replace(" ", "") for r in pp["dependencies"] + pp["optional-dependencies"]["dev"]}
+    env = yaml.safe_load((ROOT / "environment.yml").read_text())
+    assert any(str(d).startswith("python=3.11") for d in env["dependencies"] if isinstance(d, str))
+    pip = next(d["pip"] for d in env["dependencies"] if isinstance(d, dict))
+    have = {p.replace(" ", "") for p in pip if not p.startswith("-e")}
+    assert have == want, f"only in pyproject: {sorted(want - have)}; only in environment.yml: {sorted(have - want)}"
+    assert "-e .[dev]" in pip
+
+
+def test_top_level_layout():
+    allowed = {"notebooks", "mi_lib", "data_scripts", "tests", "environment.yml", "README.md", "pyproject.toml",
+               "Makefile", ".ci", ".git", ".gitignore", ".venv", "runs"}
+    extra = {p.name for p in ROOT.iterdir()} - allowed
+    extra = {e for e in extra if not e.startswith(".") and not e.endswith(".egg-info")}
+    assert not extra, f"unexpected top-level entries: {sorted(extra)}"
+
+
+def test_readme_names_the_commands_and_ci_runs_make_test():
+    readme = (ROOT / "README.md").read_text()
+    for cmd in ("make demo", "make test", "make lab", "make bench"):
+        assert cmd in readme
+    assert "make test" in (ROOT / ".ci" / "run").read_text()
