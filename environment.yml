@@ -16,6 +16,7 @@ dependencies:
       - pyyaml>=6.0
       - h5py>=3.8
       - plyfile>=1.0
+      - scipy>=1.10
       - pytest>=7.4
       - nbval>=0.11
       - jupyterlab>=4.0

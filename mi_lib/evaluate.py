@@ -68,7 +68,7 @@ def evaluate_depth_model(model, dataset, protocol: Protocol | None = None, devic
         img = torch.stack([s[("color", 0, 0)] for s in samples]).to(device)
         pred = model.predict_depth(img).cpu()
         for s, p, im in zip(samples, pred, img.cpu()):
-            gt = s["depth_gt"][0]
+            gt = s.get("depth_gt_full", s["depth_gt"])[0]  # native resolution when the loader keeps it
             p = F.interpolate(p[None], gt.shape, mode="bilinear", align_corners=False)[0, 0]
             crop = _scaled_crop(protocol.crop, gt.shape)
             e, r = evaluate_depth(gt, p, protocol.min_depth, protocol.max_depth, crop, protocol.median_scaling)

@@ -79,7 +79,8 @@ class SeededView(Dataset):
 def make_loader(dataset, sampler, batch_size: int, num_workers: int, epoch: int, seed: int):
     return DataLoader(SeededView(dataset, epoch, seed), batch_size=batch_size, sampler=sampler,
                       num_workers=num_workers, drop_last=True, persistent_workers=False,
-                      pin_memory=torch.cuda.is_available())
+                      pin_memory=torch.cuda.is_available(),
+                      generator=torch.Generator().manual_seed(seed * 7919 + epoch))  # keeps the global RNG untouched
 
 
 def to_device(batch: dict, device) -> dict:

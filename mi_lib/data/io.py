@@ -1,0 +1,314 @@
+"""Shared readers for the real datasets (Sec. 4: NYUv2, EuRoC MAV, 7-Scenes; plus TUM RGB-D and user folders).
+
+Image decoders (PNG / PPM / PGM, 8 and 16 bit), small text matrices and intrinsics, quaternion -> rotation,
+pose interpolation (lerp position, slerp rotation) and atomic writes. Every reader raises ValueError or
+FileNotFoundError naming the file and what was expected, so a bad download or a wrong folder layout is a
+clear message, never a crash deep inside a DataLoader worker.
+
+Units: images (H, W, 3) uint8 RGB; depth (H, W) float32 metres with 0 = invalid; poses (4, 4) float64.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import tempfile
+
+import cv2
+import numpy as np
+
+__all__ = ["read_rgb", "read_netpbm", "read_depth_png", "read_sun_depth", "read_matrix_txt", "parse_intrinsics",
+           "check_intrinsics", "quat_to_matrix", "matrix_to_quat", "pose_matrix", "slerp", "interpolate_poses",
+           "atomic_path", "write_png",
+           "write_text", "require_file", "require_dir"]
+
+
+def require_file(path, what: str = "file") -> str:
+    """Return ``str(path)`` or raise FileNotFoundError naming the missing ``what``."""
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"{what} not found: {path}")
+    return path
+
+
+def require_dir(path, what: str = "folder") -> str:
+    path = os.fspath(path)
+    if not os.path.isdir(path):
+        raise FileNotFoundError(f"{what} not found: {path}")
+    return path
+
+
+# ----------------------------------------------------------------------------------------------------- images
+def read_netpbm(path, byte_order: str = "big") -> np.ndarray:
+    """Binary PGM (P5) / PPM (P6) -> (H, W) or (H, W, 3) uint8 / uint16.
+
+    16-bit samples are big-endian by the Netpbm spec; ``byte_order="little"`` reads files that break it (NYUv2 raw
+    ``d-*.pgm`` depth is stored little-endian: the NYU toolbox calls ``swapbytes`` after ``imread``).
+    """
+    path = require_file(path, "Netpbm image")
+    with open(path, "rb") as fh:
+        data = fh.read()
+    # header: magic, width, height, maxval, separated by whitespace, '#' comments allowed, one whitespace byte after
+    tokens, pos = [], 0
+    while len(tokens) < 4:
+        m = re.compile(rb"\s*(#[^\n]*\n\s*)*(\S+)").match(data, pos)
+        if m is None:
+            raise ValueError(f"{path}: truncated Netpbm header (expected 'P5|P6 width height maxval')")
+        tokens.append(m.group(2))
+        pos = m.end()
+    pos += 1
+    magic = tokens[0]
+    if magic not in (b"P5", b"P6"):
+        raise ValueError(f"{path}: expected a binary PGM (P5) or PPM (P6), got magic {magic[:8]!r}")
+    try:
+        w, h, maxval = (int(t) for t in tokens[1:])
+    except ValueError:
+        raise ValueError(f"{path}: bad Netpbm header {b' '.join(tokens)[:60]!r}") from None
+    ch = 3 if magic == b"P6" else 1
+    if not 0 < maxval < 65536:
+        raise ValueError(f"{path}: maxval {maxval} outside 1..65535")
+    dt = np.dtype(np.uint8) if maxval < 256 else np.dtype(">u2" if byte_order == "big" else "<u2")
+    need = w * h * ch * dt.itemsize
+    if len(data) - pos < need:
+        raise ValueError(f"{path}: truncated image data: {len(data) - pos} bytes, expected {need} for "
+                         f"{w}x{h}x{ch} at maxval {maxval}")
+    arr = np.frombuffer(data, dtype=dt, count=w * h * ch, offset=pos).reshape((h, w, ch) if ch == 3 else (h, w))
+    return arr.astype(np.uint16) if dt.itemsize == 2 else arr.copy()
+
+
+def read_rgb(path, size: tuple[int, int] | None = None) -> np.ndarray:
+    """Colour (or grey, replicated to 3 channels) image file -> (H, W, 3) uint8 RGB.
+
+    PPM / PGM go through :func:`read_netpbm`; everything else through OpenCV. 16-bit colour is scaled to 8 bit.
+    ``size=(W, H)`` checks the image size (ValueError when it differs).
+    """
+    path = require_file(path, "image")
+    if path.lower().endswith((".ppm", ".pgm")):
+        img = read_netpbm(path)
+    else:
+        img = cv2.imread(path, cv2.IMREAD_UNCHANGED)
+        if img is None:
+            raise ValueError(f"{path}: cannot decode image (corrupt or not an image file)")
+        if img.ndim == 3:
+            img = cv2.cvtColor(img, cv2.COLOR_BGRA2RGB if img.shape[2] == 4 else cv2.COLOR_BGR2RGB)
+    if img.dtype == np.uint16:
+        img = (img >> 8).astype(np.uint8)
+    if img.ndim == 2:
+        img = np.repeat(img[:, :, None], 3, axis=2)
+    if size is not None and (img.shape[1], img.shape[0]) != tuple(size):
+        raise ValueError(f"{path}: image is {img.shape[1]}x{img.shape[0]}, expected {size[0]}x{size[1]}")
+    return np.ascontiguousarray(img)
+
+
+def read_depth_png(path, scale: float, invalid: tuple[int, ...] = (0,), size: tuple[int, int] | None = None):
+    """16-bit single-channel depth PNG -> (H, W) float32 metres = value / scale, listed ``invalid`` values -> 0.
+
+    scale: 1000 for millimetres (7-Scenes), 5000 for TUM RGB-D. Raises ValueError for 8-bit or multi-channel files.
+    """
+    path = require_file(path, "depth image")
+    raw = cv2.imread(path, cv2.IMREAD_UNCHANGED)
+    if raw is None:
+        raise ValueError(f"{path}: cannot decode depth image (corrupt or not an image file)")
+    if raw.dtype != np.uint16 or raw.ndim != 2:
+        raise ValueError(f"{path}: expected a 16-bit single-channel depth PNG, got dtype {raw.dtype} with shape "
+                         f"{raw.shape}")
+    if size is not None and (raw.shape[1], raw.shape[0]) != tuple(size):
+        raise ValueError(f"{path}: depth is {raw.shape[1]}x{raw.shape[0]}, expected {size[0]}x{size[1]}")
+    depth = raw.astype(np.float32) / float(scale)
+    for v in invalid:
+        depth[raw == v] = 0.0
+    return depth
+
+
+def read_sun_depth(path) -> np.ndarray:
+    """SUN RGB-D / SUN3D depth PNG (uint16 with a 3-bit rotation) -> (H, W) float32 metres = ((v >> 3) | (v << 13))
+    / 1000 in 16-bit arithmetic, 0 = invalid."""
+    path = require_file(path, "SUN depth image")
+    raw = cv2.imread(path, cv2.IMREAD_UNCHANGED)
+    if raw is None or raw.dtype != np.uint16 or raw.ndim != 2:
+        raise ValueError(f"{path}: expected a 16-bit single-channel SUN depth PNG")
+    v = ((raw >> 3) | (raw << 13)).astype(np.uint16)
+    return v.astype(np.float32) / 1000.0
+
+
+# ----------------------------------------------------------------------------------------------- text, intrinsics
+def read_matrix_txt(path, shape=(3, 3)) -> np.ndarray:
+    """Whitespace/comma separated numbers -> float64 array of ``shape`` (e.g. a 3x3 K or a 4x4 pose)."""
+    path = require_file(path, "matrix text file")
+    with open(path) as fh:
+        text = "\n".join(line for line in fh if not line.lstrip().startswith("#"))
+    try:
+        vals = np.array([float(t) for t in re.split(r"[\s,]+", text.strip()) if t], dtype=np.float64)
+    except ValueError:
+        raise ValueError(f"{path}: expected {shape[0]}x{shape[1]} numbers, found non-numeric text") from None
+    if vals.size != int(np.prod(shape)):
+        raise ValueError(f"{path}: expected {int(np.prod(shape))} numbers ({shape[0]}x{shape[1]}), got {vals.size}")
+    return vals.reshape(shape)
+
+
+def parse_intrinsics(spec) -> np.ndarray:
+    """K (3, 3) float64 from a 3x3 txt file path, a (3, 3) array, (fx, fy, cx, cy), or the string "fx,fy,cx,cy"."""
+    if isinstance(spec, (str, os.PathLike)) and os.path.exists(os.fspath(spec)):
+        return read_matrix_txt(spec, (3, 3))
+    if isinstance(spec, str):
+        try:
+            spec = [float(t) for t in re.split(r"[\s,]+", spec.strip()) if t]
+        except ValueError:
+            raise ValueError(f"intrinsics {spec!r}: expected a 3x3 txt file or 'fx,fy,cx,cy'") from None
+    arr = np.asarray(spec, dtype=np.float64)
+    if arr.shape == (3, 3):
+        return arr.copy()
+    if arr.shape == (4,):
+        fx, fy, cx, cy = arr
+        return np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]], dtype=np.float64)
+    raise ValueError(f"intrinsics: expected a 3x3 matrix, a 3x3 txt file or (fx, fy, cx, cy); got shape {arr.shape}")
+
+
+def check_intrinsics(K: np.ndarray, width: int, height: int, source: str = "intrinsics", centre_tol: float = 0.25):
+    """ValueError unless K is a pinhole matrix whose principal point lies within ``centre_tol`` x size of the centre
+    of a ``width`` x ``height`` image (intrinsics for another resolution fail this)."""
+    K = np.asarray(K, dtype=np.float64)
+    ok = (K.shape == (3, 3) and K[0, 0] > 0 and K[1, 1] > 0 and np.allclose(K[2], [0, 0, 1])
+          and abs(K[0, 2] - width / 2) < centre_tol * width and abs(K[1, 2] - height / 2) < centre_tol * height)
+    if not ok:
+        raise ValueError(f"{source}: K = {np.round(K, 3).tolist()} does not match {width}x{height} images (expected "
+                         f"fx, fy > 0, last row 0 0 1 and the principal point near the centre ({width / 2:g}, "
+                         f"{height / 2:g}); intrinsics for another resolution?)")
+
+
+# ------------------------------------------------------------------------------------------------------- poses
+def quat_to_matrix(q, order: str = "xyzw") -> np.ndarray:
+    """Unit quaternions (N, 4) or (4,) -> rotation matrices (N, 3, 3) or (3, 3), Hamilton convention.
+
+    order: "xyzw" (TUM, NYU slambook poses) or "wxyz" (EuRoC csv). Normalises; ValueError for zero quaternions.
+    """
+    q = np.asarray(q, dtype=np.float64)
+    single = q.ndim == 1
+    q = q.reshape(-1, 4)
+    if order == "wxyz":
+        q = q[:, [1, 2, 3, 0]]
+    elif order != "xyzw":
+        raise ValueError(f"quaternion order must be 'xyzw' or 'wxyz', got {order!r}")
+    n = np.linalg.norm(q, axis=1, keepdims=True)
+    if np.any(n < 1e-12):
+        raise ValueError("zero-length quaternion")
+    x, y, z, w = (q / n).T
+    R = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+                  2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+                  2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=1).reshape(-1, 3, 3)
+    return R[0] if single else R
+
+
+def matrix_to_quat(R) -> np.ndarray:
+    """Rotation matrices (N, 3, 3) or (3, 3) -> unit quaternions (N, 4) or (4,) in x y z w order, w >= 0."""
+    R = np.asarray(R, dtype=np.float64)
+    single = R.ndim == 2
+    R = R.reshape(-1, 3, 3)
+    m = R
+    tr = np.trace(m, axis1=1, axis2=2)
+    cand = np.stack([tr, m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)  # largest of w, x, y, z for stability
+    k = np.argmax(cand, axis=1)
+    q = np.zeros((len(R), 4))
+    for i in range(len(R)):
+        a = m[i]
+        if k[i] == 0:
+            w = np.sqrt(max(1 + tr[i], 0)) / 2
+            q[i] = [(a[2, 1] - a[1, 2]) / (4 * w), (a[0, 2] - a[2, 0]) / (4 * w), (a[1, 0] - a[0, 1]) / (4 * w), w]
+        else:
+            j = k[i] - 1
+            j1, j2 = (j + 1) % 3, (j + 2) % 3
+            v = np.sqrt(max(1 + a[j, j] - a[j1, j1] - a[j2, j2], 0)) / 2
+            q[i, j] = v
+            q[i, j1] = (a[j1, j] + a[j, j1]) / (4 * v)
+            q[i, j2] = (a[j2, j] + a[j, j2]) / (4 * v)
+            q[i, 3] = (a[j2, j1] - a[j1, j2]) / (4 * v)
+    q *= np.where(q[:, 3:] < 0, -1.0, 1.0)
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    return q[0] if single else q
+
+
+def pose_matrix(t, q, order: str = "xyzw") -> np.ndarray:
+    """Translation (N, 3) and quaternion (N, 4) -> (N, 4, 4) rigid transforms [R(q) | t] (X_w = R X + t)."""
+    t = np.asarray(t, dtype=np.float64).reshape(-1, 3)
+    R = quat_to_matrix(np.asarray(q).reshape(-1, 4), order)
+    T = np.tile(np.eye(4), (len(t), 1, 1))
+    T[:, :3, :3], T[:, :3, 3] = R, t
+    return T
+
+
+def slerp(q0: np.ndarray, q1: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """Spherical linear interpolation of unit quaternions (N, 4) (any fixed order) at fractions a (N,) in [0, 1]."""
+    q0 = q0 / np.linalg.norm(q0, axis=1, keepdims=True)
+    q1 = q1 / np.linalg.norm(q1, axis=1, keepdims=True)
+    dot = np.sum(q0 * q1, axis=1)
+    q1 = np.where(dot[:, None] < 0, -q1, q1)  # shortest arc
+    dot = np.clip(np.abs(dot), -1.0, 1.0)
+    theta = np.arccos(dot)
+    s = np.sin(theta)
+    small = s < 1e-8
+    w0 = np.where(small, 1 - a, np.sin((1 - a) * theta) / np.where(small, 1, s))
+    w1 = np.where(small, a, np.sin(a * theta) / np.where(small, 1, s))
+    q = w0[:, None] * q0 + w1[:, None] * q1
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+def interpolate_poses(t_query, t, position, quat, order: str = "xyzw", max_gap: float | None = None):
+    """Poses at query times: lerp position, slerp rotation between the bracketing samples.
+
+    t_query (M,), t (N,) increasing, position (N, 3), quat (N, 4) in ``order``. Returns (T (M, 4, 4), valid (M,)
+    bool); queries outside [t[0], t[-1]] or whose bracketing samples are more than ``max_gap`` apart are invalid
+    (their T is the nearest sample, not to be used).
+    """
+    t_query = np.asarray(t_query, dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64)
+    if t.ndim != 1 or len(t) < 2 or np.any(np.diff(t) <= 0):
+        raise ValueError("pose timestamps must be strictly increasing with at least 2 samples")
+    i1 = np.clip(np.searchsorted(t, t_query, side="right"), 1, len(t) - 1)
+    i0 = i1 - 1
+    a = np.clip((t_query - t[i0]) / (t[i1] - t[i0]), 0.0, 1.0)
+    valid = (t_query >= t[0]) & (t_query <= t[-1])
+    if max_gap is not None:
+        valid &= (t[i1] - t[i0]) <= max_gap
+    position = np.asarray(position, dtype=np.float64)
+    quat = np.asarray(quat, dtype=np.float64)
+    p = position[i0] + a[:, None] * (position[i1] - position[i0])
+    q = slerp(quat[i0], quat[i1], a)
+    return pose_matrix(p, q, order), valid
+
+
+# ------------------------------------------------------------------------------------------------ atomic writes
+@contextlib.contextmanager
+def atomic_path(path, suffix: str | None = None):
+    """Yield a temporary path in ``path``'s folder; on success it is renamed onto ``path`` (os.replace), on error
+    removed, so a reader never sees a half-written file. ``suffix`` defaults to the target's extension (OpenCV
+    picks the encoder from it)."""
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    suffix = os.path.splitext(path)[1] if suffix is None else suffix
+    fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp" + suffix, dir=folder)
+    os.close(fd)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.remove(tmp)
+        raise
+
+
+def write_png(path, img: np.ndarray) -> None:
+    """Atomically write (H, W) uint8/uint16 or (H, W, 3) uint8 RGB as PNG."""
+    img = np.asarray(img)
+    if img.ndim == 3:
+        img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
+    with atomic_path(path, ".png") as tmp:
+        if not cv2.imwrite(tmp, img):
+            raise OSError(f"could not write {path}")
+
+
+def write_text(path, text: str) -> None:
+    """Atomically write a text file."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "w") as fh:
+            fh.write(text)

@@ -1,0 +1,238 @@
+"""NYU Depth v2 reader (Silberman et al., ECCV 2012), the paper's Sec. 4.2 dataset (and 7-Scenes pre-training).
+
+Raw scenes (``<scene>/INDEX.txt``, ``r-<t>-<n>.ppm`` 640x480 RGB, ``d-<t>-<n>.pgm`` Kinect disparity): depth frames are
+paired with the nearest RGB frame in time (the toolbox's ``get_synched_frames``). Raw disparity ``d-*.pgm`` says
+16-bit big-endian in its header but stores little-endian bytes (the toolbox ``swapbytes`` after ``imread``);
+:func:`read_raw_depth` detects the order. metres = 351.3 / (1092.5 - raw), raw 2047 invalid. Raw depth is in the
+depth camera's frame (not registered to RGB): training is self-supervised and uses RGB only.
+
+Training data (``data_scripts/prepare_nyu.py``): raw scenes of the official training split, 10x temporal subsampling
+(~20K frames), RGB undistorted with the toolbox's RGB intrinsics/distortion (:data:`RGB_K`, :data:`RGB_DIST`) and
+cropped by :data:`EDGE_CROP` px per side (principal point shifted by the crop) -> 608x448, resized to 320x256 by
+the dataset. Test: the 654 labelled images of ``nyu_depth_v2_labeled.mat`` (HDF5 / MATLAB v7.3; h5py gives
+images (N, 3, W, H) uint8 and depths (N, W, H) metres) at ``testNdxs`` (1-based) of ``splits.mat`` (MATLAB v5).
+"""
+from __future__ import annotations
+
+import os
+import re
+
+import cv2
+import numpy as np
+
+from .io import read_matrix_txt, read_netpbm, read_rgb, require_dir, require_file
+from .sequence import Sequence, SequenceDataset
+
+__all__ = ["RGB_K", "RGB_DIST", "EDGE_CROP", "BIAN_CROP", "P2NET_CROP", "raw_depth_to_metres", "read_raw_depth",
+           "parse_frame_name", "list_scene_frames", "undistort_rgb", "scene_base", "LabeledMat", "read_split_indices",
+           "NYUDataset"]
+
+RGB_K = np.array([[5.1885790117450188e+02, 0, 3.2558244941119034e+02],
+                  [0, 5.1946961112127485e+02, 2.5373616633400465e+02], [0, 0, 1]], dtype=np.float64)
+#: OpenCV order (k1, k2, p1, p2, k3), from the toolbox's camera_params.m.
+RGB_DIST = np.array([2.0796615318809061e-01, -5.8613825163911781e-01, 7.2231363135888329e-04,
+                     1.0479627195765181e-03, 4.9856986684705107e-01], dtype=np.float64)
+EDGE_CROP = 16  # px removed on every side after undistortion (the white NYU border), as Monodepth2-NYU code does
+BIAN_CROP = (45, 471, 41, 601)  # (y0, y1, x0, x1) at 640x480, Bian et al. 2020 (the paper follows it)
+P2NET_CROP = (44, 471, 40, 601)
+RAW_INVALID = 2047
+_FRAME_RE = re.compile(r"^([rda])-(\d+(?:\.\d+)?)-(\d+)\.(ppm|pgm|dump)$")
+
+
+def raw_depth_to_metres(raw: np.ndarray) -> np.ndarray:
+    """Kinect disparity (H, W) uint16 -> (H, W) float32 metres = 351.3 / (1092.5 - raw); 2047 (and any value giving
+    a non-positive depth) -> 0."""
+    raw = np.asarray(raw, dtype=np.float64)
+    with np.errstate(divide="ignore"):
+        d = 351.3 / (1092.5 - raw)
+    d[(raw >= RAW_INVALID) | ~np.isfinite(d) | (d <= 0)] = 0.0
+    return d.astype(np.float32)
+
+
+def read_raw_depth(path, byte_order: str = "auto") -> np.ndarray:
+    """Raw ``d-*.pgm`` -> (H, W) uint16 11-bit disparity. byte_order "auto" picks the order whose values fit 11 bits
+    (official files are little-endian despite the PGM header); ValueError if neither fits or the file is not 16-bit."""
+    if byte_order in ("big", "little"):
+        raw = read_netpbm(path, byte_order)
+    elif byte_order == "auto":
+        raw = read_netpbm(path, "little")
+        if raw.max() > RAW_INVALID:
+            swapped = raw.byteswap()
+            if swapped.max() > RAW_INVALID:
+                raise ValueError(f"{path}: values exceed 11 bits in both byte orders: not NYU raw Kinect disparity")
+            raw = swapped
+    else:
+        raise ValueError(f"byte_order must be 'auto', 'big' or 'little', got {byte_order!r}")
+    if raw.dtype != np.uint16 or raw.ndim != 2:
+        raise ValueError(f"{path}: expected a 16-bit single-channel PGM (maxval > 255), got {raw.dtype} {raw.shape}")
+    return raw
+
+
+def parse_frame_name(name: str):
+    """``r-1294439283.377657-2145571312.ppm`` -> ("r", 1294439283.377657); None for other names."""
+    m = _FRAME_RE.match(os.path.basename(name))
+    return (m.group(1), float(m.group(2))) if m else None
+
+
+def list_scene_frames(scene_dir) -> list[dict]:
+    """Synchronised frames of a raw scene: [{"t": depth time, "rgb": path, "depth": path}], sorted by time.
+
+    File names come from ``INDEX.txt`` when present (every listed r-/d- file must exist: a partial extraction is an
+    error), else from the folder listing. Each depth frame takes the RGB frame nearest in time.
+    """
+    scene_dir = require_dir(scene_dir, "NYU raw scene folder")
+    index = os.path.join(scene_dir, "INDEX.txt")
+    if os.path.isfile(index):
+        with open(index) as fh:
+            names = [ln.strip() for ln in fh if ln.strip()]
+        missing = [n for n in names if n[:2] in ("r-", "d-") and not os.path.isfile(os.path.join(scene_dir, n))]
+        if missing:
+            raise FileNotFoundError(f"{index}: {len(missing)} listed frame file(s) missing (partial download or "
+                                    f"extraction?), first {os.path.join(scene_dir, missing[0])}")
+    else:
+        names = sorted(os.listdir(scene_dir))
+    rgb, depth = [], []
+    for n in names:
+        p = parse_frame_name(n)
+        if p and p[0] == "r":
+            rgb.append((p[1], os.path.join(scene_dir, n)))
+        elif p and p[0] == "d":
+            depth.append((p[1], os.path.join(scene_dir, n)))
+    if not rgb or not depth:
+        raise FileNotFoundError(f"{scene_dir}: expected NYU raw frames r-<time>-<n>.ppm and d-<time>-<n>.pgm, found "
+                                f"{len(rgb)} RGB and {len(depth)} depth files")
+    rgb.sort()
+    depth.sort()
+    t_rgb = np.array([t for t, _ in rgb])
+    frames = []
+    for t, dpath in depth:
+        j = int(np.clip(np.searchsorted(t_rgb, t), 1, len(t_rgb) - 1)) if len(t_rgb) > 1 else 0
+        if len(t_rgb) > 1 and abs(t_rgb[j - 1] - t) <= abs(t_rgb[j] - t):
+            j -= 1
+        frames.append({"t": t, "rgb": rgb[j][1], "depth": dpath})
+    return frames
+
+
+def undistort_rgb(img: np.ndarray, K: np.ndarray = RGB_K, dist: np.ndarray = RGB_DIST, crop: int = EDGE_CROP):
+    """Undistort (H, W, 3) uint8 with OpenCV (new camera matrix = K), then crop ``crop`` px per side.
+    Returns (image (H - 2c, W - 2c, 3), K (3, 3) with cx, cy shifted by -c)."""
+    out = cv2.undistort(img, K, dist, None, K)
+    K2 = np.asarray(K, dtype=np.float64).copy()
+    if crop:
+        out = out[crop:-crop, crop:-crop]
+        K2[0, 2] -= crop
+        K2[1, 2] -= crop
+    return np.ascontiguousarray(out), K2
+
+
+def scene_base(name: str) -> str:
+    """Scene id without a raw-part suffix: "kitchen_0033a" -> "kitchen_0033"."""
+    m = re.match(r"^(.*_\d+)[a-z]?$", name)
+    return m.group(1) if m else name
+
+
+class LabeledMat:
+    """Lazy reader of ``nyu_depth_v2_labeled.mat`` (HDF5). ``image(i)`` (480, 640, 3) uint8 RGB, ``depth(i)``
+    (480, 640) float32 metres, ``scenes()`` the scene name of every image. Indices are 0-based."""
+
+    def __init__(self, path):
+        import h5py
+        self.path = require_file(path, "NYU labelled .mat (nyu_depth_v2_labeled.mat)")
+        try:
+            self._f = h5py.File(self.path, "r")
+        except OSError as e:
+            raise ValueError(f"{self.path}: not an HDF5 / MATLAB v7.3 file (partial download?): {e}") from None
+        for key in ("images", "depths"):
+            if key not in self._f:
+                raise ValueError(f"{self.path}: missing dataset '{key}' (expected images (N,3,W,H), depths (N,W,H))")
+        im, de = self._f["images"], self._f["depths"]
+        if im.ndim != 4 or im.shape[1] != 3 or de.shape != (im.shape[0], im.shape[2], im.shape[3]):
+            raise ValueError(f"{self.path}: expected images (N, 3, W, H) and depths (N, W, H), got {im.shape} and "
+                             f"{de.shape}")
+        self.n = im.shape[0]
+
+    def __len__(self) -> int:
+        return self.n
+
+    def image(self, i: int) -> np.ndarray:
+        return np.ascontiguousarray(self._f["images"][i].transpose(2, 1, 0))  # (3, W, H) -> (H, W, 3)
+
+    def depth(self, i: int) -> np.ndarray:
+        return np.ascontiguousarray(self._f["depths"][i].T.astype(np.float32))  # (W, H) -> (H, W)
+
+    def scenes(self) -> list[str]:
+        if "scenes" not in self._f:
+            raise ValueError(f"{self.path}: missing 'scenes' (cell array of scene names)")
+        refs = np.asarray(self._f["scenes"]).reshape(-1)
+        return ["".join(map(chr, np.asarray(self._f[r]).reshape(-1))) for r in refs]
+
+
+def read_split_indices(path, key: str = "testNdxs") -> np.ndarray:
+    """0-based indices (sorted) from ``splits.mat`` (MATLAB v5: ``trainNdxs`` 795, ``testNdxs`` 654, 1-based)."""
+    import scipy.io
+    path = require_file(path, "NYU splits.mat")
+    try:
+        m = scipy.io.loadmat(path)
+    except Exception as e:  # scipy raises ValueError / MatReadError / TypeError for bad files
+        raise ValueError(f"{path}: cannot read MATLAB v5 file ({type(e).__name__}: {e})") from None
+    if key not in m:
+        raise ValueError(f"{path}: missing '{key}' (expected trainNdxs and testNdxs)")
+    idx = np.asarray(m[key]).reshape(-1).astype(np.int64)
+    if idx.size == 0 or idx.min() < 1:
+        raise ValueError(f"{path}: '{key}' must hold 1-based indices, got min {idx.min() if idx.size else None}")
+    return np.sort(idx - 1)
+
+
+class NYUDataset(SequenceDataset):
+    """NYUv2 in the common sample layout.
+
+    split "train": prepared scenes ``root/train/<scene>/<NNNNNN>.png`` + ``K.txt`` (from prepare_nyu.py), triplets
+    of consecutive (already 10x subsampled) frames, no depth, no poses. split "test": the 654 labelled images
+    (``root/nyu_depth_v2_labeled.mat`` + ``root/splits.mat``), frame_ids (0,), ``depth_gt`` and ``depth_gt_full``
+    (1, 480, 640) metres, K = :data:`RGB_K`. Other args: :class:`mi_lib.data.sequence.SequenceDataset`.
+    """
+
+    def __init__(self, root, split: str = "train", height: int = 256, width: int = 320, frame_ids=None, **kw):
+        if split not in ("train", "test"):
+            raise ValueError(f"NYU split must be 'train' or 'test', got {split!r}")
+        frame_ids = frame_ids or ((0, -1, 1) if split == "train" else (0,))
+        if split == "test":
+            kw.setdefault("full_res_gt", True)
+        super().__init__(height, width, frame_ids, **kw)
+        root = require_dir(root, "NYU root")
+        self.split, self._mat = split, None
+        if split == "train":
+            tdir = require_dir(os.path.join(root, "train"), "NYU prepared training folder (run prepare_nyu.py)")
+            for scene in sorted(os.listdir(tdir)):
+                sdir = os.path.join(tdir, scene)
+                if not os.path.isfile(os.path.join(sdir, "frames.txt")):
+                    continue  # scene not (fully) prepared
+                with open(os.path.join(sdir, "frames.txt")) as fh:
+                    files = [os.path.join(sdir, ln.strip()) for ln in fh if ln.strip()]
+                self.sequences.append(Sequence(scene, files, read_matrix_txt(os.path.join(sdir, "K.txt"))))
+            if not self.sequences:
+                raise FileNotFoundError(f"{tdir}: no prepared scene (<scene>/frames.txt); run prepare_nyu.py")
+        else:
+            self.mat_path = require_file(os.path.join(root, "nyu_depth_v2_labeled.mat"), "NYU labelled .mat")
+            idx = read_split_indices(os.path.join(root, "splits.mat"))
+            n = len(LabeledMat(self.mat_path))
+            if idx.max() >= n:
+                raise ValueError(f"{root}/splits.mat: test index {idx.max() + 1} beyond the {n} labelled images")
+            self.sequences = [Sequence("nyu_test", [int(i) for i in idx], RGB_K.copy(), depth=[int(i) for i in idx])]
+        self._finalize(f"NYU {root} ({split})")
+
+    def _labeled(self) -> LabeledMat:
+        if self._mat is None:  # opened lazily, once per DataLoader worker
+            self._mat = LabeledMat(self.mat_path)
+        return self._mat
+
+    def load_rgb(self, seq: Sequence, i: int) -> np.ndarray:
+        return self._labeled().image(seq.rgb[i]) if self.split == "test" else read_rgb(seq.rgb[i])
+
+    def load_depth(self, seq: Sequence, i: int):
+        return self._labeled().depth(seq.depth[i]) if self.split == "test" else None
+
+    def __getstate__(self):  # h5py handles do not pickle: reopen in each worker
+        state = self.__dict__.copy()
+        state["_mat"] = None
+        return state

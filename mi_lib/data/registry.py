@@ -1,0 +1,210 @@
+"""``--data`` name -> dataset class, evaluation protocol and the paper's reported rows (Sec. 4, Tables 1-5, 7).
+
+``get_dataset("nyu", root, split="train", height=256, width=320)`` returns a torch Dataset in the common sample
+layout (:mod:`mi_lib.data.common`), so training, evaluation and the notebooks switch sources with one argument.
+Splits: "train", "val" (= "test": the paper has no validation split), "test"; EuRoC also "odometry".
+Depth test splits use frame_ids (0,) (NYU's labelled images have no neighbours).
+
+Evaluation (Sec. 4): per-image median scaling, GT in (min_depth, max_depth), predictions clamped to the same range.
+Crops are (y0, y1, x0, x1) at 640x480 (``crop_ref_hw``); mi_lib.evaluate upsamples predictions to the GT
+resolution (640x480 for NYUv2) and scales the crop to it, so at 640x480 the crop is used as given.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+__all__ = ["DATASETS", "EvalProtocol", "get_protocol", "get_dataset", "default_root", "PAPER_ROWS", "PAPER_TABLES"]
+
+DATASETS = ("synthetic", "nyu", "euroc", "7scenes", "tum", "folder")
+_SIZES = {"synthetic": (96, 128), "nyu": (256, 320), "euroc": (256, 512), "7scenes": (256, 320),
+          "tum": (256, 320), "folder": (256, 320)}
+
+
+@dataclass(frozen=True)
+class EvalProtocol:
+    """Depth-evaluation rules of one dataset. crop: (y0, y1, x0, x1) rows/cols kept at ``crop_ref_hw`` or None."""
+    min_depth: float = 0.1
+    max_depth: float = 10.0
+    crop: tuple | None = None
+    median_scaling: bool = True
+    crop_ref_hw: tuple = (480, 640)
+    test_every: int = 1
+    note: str = ""
+
+    def crop_at(self, height: int, width: int):
+        """The crop scaled to a ``height`` x ``width`` evaluation (rounded), or None."""
+        if self.crop is None:
+            return None
+        sy, sx = height / self.crop_ref_hw[0], width / self.crop_ref_hw[1]
+        y0, y1, x0, x1 = self.crop
+        return (round(y0 * sy), round(y1 * sy), round(x0 * sx), round(x1 * sx))
+
+
+_PROTOCOLS = {
+    "nyu": EvalProtocol(0.1, 10.0, (45, 471, 41, 601), True, note="654 labelled test images; Bian et al.'s crop"),
+    "nyu_p2net": EvalProtocol(0.1, 10.0, (44, 471, 40, 601), True, note="P2Net's crop"),
+    "euroc": EvalProtocol(0.1, 10.0, None, True, note="V2_01, GT from the Vicon scan in the rectified 752x480 image"),
+    "7scenes": EvalProtocol(0.1, 10.0, None, True, test_every=30, note="TestSplit sequences, one frame in 30"),
+    "tum": EvalProtocol(0.1, 10.0, None, True, test_every=30, note="not in the paper; 7-Scenes-like protocol"),
+    "synthetic": EvalProtocol(0.1, 20.0, None, True, note="synthetic halls reach ~14 m"),
+}
+
+
+def get_protocol(name: str, crop: str | None = None) -> EvalProtocol:
+    """Protocol for a ``--data`` name; for "nyu", ``crop="p2net"`` selects P2Net's crop instead of Bian et al.'s."""
+    if name == "nyu" and crop == "p2net":
+        return _PROTOCOLS["nyu_p2net"]
+    if crop not in (None, "bian"):
+        raise ValueError(f"unknown crop {crop!r}; expected 'bian' or 'p2net' (NYUv2 only)")
+    if name == "folder":
+        raise ValueError("the 'folder' source has no ground truth, so there is no evaluation protocol")
+    if name not in _PROTOCOLS:
+        raise ValueError(f"unknown dataset {name!r}; expected one of {', '.join(DATASETS)}")
+    return _PROTOCOLS[name]
+
+
+def default_root(name: str) -> str:
+    """``$MONOINDOOR_DATA/<name>`` if set, else ``<repo>/data/<name>`` (git-ignored)."""
+    base = os.environ.get("MONOINDOOR_DATA") or os.path.join(os.path.dirname(os.path.dirname(
+        os.path.dirname(os.path.abspath(__file__)))), "data")
+    return os.path.join(base, name)
+
+
+def get_dataset(name: str, root=None, split: str = "train", height: int | None = None, width: int | None = None,
+                frame_ids=None, **kw):
+    """Dataset for ``--data name``. ``kw`` goes to the class (num_scales, color_aug, flip, seed, sequences,
+    scenes, intrinsics, ...); "folder" needs ``root`` (a video or image folder) and ``intrinsics``."""
+    if name not in DATASETS:
+        raise ValueError(f"unknown dataset {name!r}; expected one of {', '.join(DATASETS)}")
+    if split not in ("train", "val", "test", "odometry"):
+        raise ValueError(f"unknown split {split!r}; expected train, val, test (or odometry for euroc)")
+    h0, w0 = _SIZES[name]
+    height, width = height or h0, width or w0
+    if name == "synthetic":
+        from .synthetic import SyntheticDataset
+        return SyntheticDataset(split=split, height=height, width=width, frame_ids=frame_ids or (0, -1, 1), **kw)
+    if name == "folder":
+        if root is None:
+            raise ValueError("--data folder needs --root (a video file or an image folder) and intrinsics")
+        from .folder import FolderDataset
+        return FolderDataset(root, kw.pop("intrinsics", None), height, width, frame_ids or (0, -1, 1), **kw)
+    root = root or default_root(name)
+    if split == "val":
+        split = "test"
+    if split == "odometry" and name != "euroc":
+        raise ValueError(f"split 'odometry' exists for euroc only, not {name!r}")
+    if split == "test":
+        frame_ids = (0,)
+    if name == "nyu":
+        from .nyu import NYUDataset
+        return NYUDataset(root, split, height, width, frame_ids, **kw)
+    if name == "euroc":
+        from .euroc import EurocDataset
+        return EurocDataset(root, split, height, width, None if split == "odometry" else frame_ids, **kw)
+    if name == "tum":
+        from .tum import TUMDataset
+        return TUMDataset(root, split, height, width, frame_ids or (0, -1, 1), **kw)
+    return _seven_scenes(root, split, height, width, frame_ids or (0, -1, 1), **kw)
+
+
+SEVEN_SCENES = ("chess", "fire", "heads", "office", "pumpkin", "redkitchen", "stairs")
+
+
+def _seven_scenes(root, split, height, width, frame_ids, scenes=None, test_every: int = 30, **kw):
+    """All prepared 7-Scenes scenes (or ``scenes``) under ``root``: the official TrainSplit / TestSplit sequences
+    (read by mi_lib.data.sevenscenes); test keeps frames whose number is a multiple of ``test_every`` (one in 30).
+    The sample's "scene" is "<scene>/seq-XX"."""
+    from .sevenscenes import SevenScenesDataset, split_sequences
+    if not os.path.isdir(root):
+        raise FileNotFoundError(f"7-Scenes root not found: {root} (run data_scripts/prepare_7scenes.py)")
+    if scenes is None:
+        scenes = [s for s in SEVEN_SCENES if os.path.isdir(os.path.join(root, s))]
+        if not scenes:
+            raise FileNotFoundError(f"{root}: no 7-Scenes scene folder ({', '.join(SEVEN_SCENES)})")
+    scenes = [scenes] if isinstance(scenes, str) else list(scenes)
+    unknown = sorted(set(scenes) - set(SEVEN_SCENES))
+    if unknown:
+        raise ValueError(f"unknown 7-Scenes scene(s) {', '.join(unknown)}; expected {', '.join(SEVEN_SCENES)}")
+    seqs = [(sc, d) for sc in scenes for d in split_sequences(os.path.join(root, sc), split)]
+    if split == "test":
+        kw.setdefault("full_res_gt", True)
+    ds = SevenScenesDataset([d for _, d in seqs], None, height, width, frame_ids, **kw)
+    for (sc, _), seq in zip(seqs, ds.sequences):
+        seq.name = f"{sc}/{seq.name}"
+    if split == "test":
+        ds.items = [(si, i) for si, i in ds.items if ds.sequences[si].extra["frame_numbers"][i] % test_every == 0]
+    return ds
+
+
+def _row(*v, keys=("abs_rel", "rmse", "a1", "a2", "a3")):
+    return {k: x for k, x in zip(keys, v) if x is not None}
+
+
+#: Every table of the paper's Sec. 4 / appendix: {table: {row: {metric: value}}}. Metric keys as mi_lib.metrics.
+PAPER_TABLES = {
+    "euroc_scale_ablation": {  # Table 1 (EuRoC V2_01; all rows with residual pose)
+        "I. ScaleCNN +att +prob": _row(0.140, 0.518, 0.821, 0.956, 0.985),
+        "II. ScaleNet +att +prob": _row(0.141, 0.519, 0.817, 0.959, 0.988),
+        "III. ScaleRegressor": _row(0.139, 0.508, 0.817, 0.960, 0.987),
+        "III. ScaleRegressor +att": _row(0.135, 0.501, 0.825, 0.964, 0.989),
+        "III. ScaleRegressor +att +prob": _row(0.125, 0.466, 0.840, 0.965, 0.993)},
+    "euroc": {  # Table 2 (EuRoC V2_01)
+        "Monodepth2": _row(0.157, 0.567, 0.786, 0.941, 0.986),
+        "MonoIndoor (DF)": _row(0.149, 0.535, 0.805, 0.955, 0.987),
+        "MonoIndoor (RP)": _row(0.141, 0.518, 0.815, 0.961, 0.991),
+        "MonoIndoor (DF + RP)": _row(0.125, 0.466, 0.840, 0.965, 0.993)},
+    "nyu_ablation": {  # Table 3 (NYUv2; "RP xN" = N residual pose blocks)
+        "Monodepth2": _row(0.16, 0.601, 0.767, 0.949, 0.988),
+        "MonoIndoor (DF)": _row(0.152, 0.576, 0.792, 0.951, 0.987),
+        "MonoIndoor (RP x1)": _row(0.142, 0.553, 0.813, 0.958, 0.988),
+        "MonoIndoor (DF + RP x1)": _row(0.134, 0.526, 0.823, 0.958, 0.989),
+        "MonoIndoor (RP x2)": _row(0.141, 0.548, 0.814, 0.958, 0.988),
+        "MonoIndoor (DF + RP x2)": _row(0.141, 0.546, 0.818, 0.958, 0.989)},
+    "nyu_comparison": {  # Table 4 (NYUv2; first block supervised)
+        "Make3D (sup.)": _row(0.349, 1.214, 0.447, 0.745, 0.897),
+        "Depth Transfer (sup.)": _row(0.349, 1.210),
+        "Liu et al. 2014 (sup.)": _row(0.335, 1.060),
+        "Ladicky et al. (sup.)": _row(None, None, 0.542, 0.829, 0.941),
+        "Li et al. 2015 (sup.)": _row(0.232, 0.821, 0.621, 0.886, 0.968),
+        "Roy et al. (sup.)": _row(0.187, 0.744),
+        "Liu et al. 2015 (sup.)": _row(0.213, 0.759, 0.650, 0.906, 0.976),
+        "Wang et al. (sup.)": _row(0.220, 0.745, 0.605, 0.890, 0.970),
+        "Eigen et al. (sup.)": _row(0.158, 0.641, 0.769, 0.950, 0.988),
+        "Chakrabarti et al. (sup.)": _row(0.149, 0.620, 0.806, 0.958, 0.987),
+        "Laina et al. (sup.)": _row(0.127, 0.573, 0.811, 0.953, 0.988),
+        "Li et al. 2017 (sup.)": _row(0.143, 0.635, 0.788, 0.958, 0.991),
+        "DORN (sup.)": _row(0.115, 0.509, 0.828, 0.965, 0.992),
+        "VNL (sup.)": _row(0.108, 0.416, 0.875, 0.976, 0.994),
+        "Fang et al. (sup.)": _row(0.101, 0.412, 0.868, 0.958, 0.986),
+        "Zhou et al.": _row(0.208, 0.712, 0.674, 0.900, 0.968),
+        "Zhao et al.": _row(0.189, 0.686, 0.701, 0.912, 0.978),
+        "Monodepth2": _row(0.160, 0.601, 0.767, 0.949, 0.988),
+        "Bian et al.": _row(0.147, 0.536, 0.804, 0.950, 0.986),
+        "MonoIndoor": _row(0.134, 0.526, 0.823, 0.958, 0.989)},
+    "7scenes": {},  # Table 5, filled below: "<scene> <method> <before|after> FT" -> abs_rel, a1
+    "euroc_odometry": {  # Table 7 (appendix): ATE m, RPE m, RPE deg
+        "V1_03 Monodepth2": _row(0.0681, 0.0686, 1.3237, keys=("ate", "rpe_m", "rpe_deg")),
+        "V1_03 MonoIndoor": _row(0.052, 0.0637, 0.7179, keys=("ate", "rpe_m", "rpe_deg")),
+        "V2_01 Monodepth2": _row(0.0266, 0.0199, 1.1985, keys=("ate", "rpe_m", "rpe_deg")),
+        "V2_01 MonoIndoor": _row(0.0222, 0.0109, 1.1974, keys=("ate", "rpe_m", "rpe_deg"))},
+}
+_7S = {"chess": (0.169, 0.719, 0.103, 0.880, 0.157, 0.750, 0.097, 0.888),
+       "fire": (0.158, 0.758, 0.089, 0.916, 0.150, 0.768, 0.077, 0.939),
+       "heads": (0.162, 0.749, 0.124, 0.862, 0.171, 0.727, 0.106, 0.889),
+       "office": (0.132, 0.833, 0.096, 0.912, 0.130, 0.837, 0.083, 0.934),
+       "pumpkin": (0.117, 0.857, 0.083, 0.946, 0.102, 0.895, 0.078, 0.945),
+       "redkitchen": (0.151, 0.78, 0.101, 0.896, 0.144, 0.795, 0.094, 0.915),
+       "stairs": (0.162, 0.765, 0.106, 0.855, 0.155, 0.753, 0.104, 0.857)}
+for _scene, _v in _7S.items():
+    for _k, (_m, _ft) in enumerate((("Bian et al.", "before"), ("Bian et al.", "after"), ("MonoIndoor", "before"),
+                                     ("MonoIndoor", "after"))):
+        PAPER_TABLES["7scenes"][f"{_scene} {_m} {_ft} FT"] = {"abs_rel": _v[2 * _k], "a1": _v[2 * _k + 1]}
+
+#: Rows printed beside the project's numbers by mi_lib.evaluate, per ``--data`` name (depth) and "euroc_odometry".
+PAPER_ROWS = {
+    "nyu": {**PAPER_TABLES["nyu_ablation"], "Bian et al.": PAPER_TABLES["nyu_comparison"]["Bian et al."]},
+    "euroc": dict(PAPER_TABLES["euroc"]),
+    "7scenes": {k: v for k, v in PAPER_TABLES["7scenes"].items() if k.split()[1] == "MonoIndoor"},
+    "euroc_odometry": dict(PAPER_TABLES["euroc_odometry"]),
+}

@@ -1,0 +1,114 @@
+"""Trainer: schedule, exact resume, clean stops, non-finite detection, CLI errors, two-process gloo DDP."""
+import os
+import socket
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from mi_lib.checkpoint import load_checkpoint, load_model
+from mi_lib.config import resolve
+from mi_lib.logging import read_log
+from mi_lib.train import _lr_at, main, train
+
+TINY = {"data.height": 64, "data.width": 64, "data.num_scenes": 2, "data.frames_per_scene": 6, "data.val_scenes": 1,
+        "train.batch_size": 2, "train.log_every": 1, "train.ckpt_every": 1000, "model.width": 8, "train.threads": 1,
+        "train.val_every": -1}
+
+
+def _cfg(tmp_path, name="run", preset="full", **kw):
+    return resolve(preset, overrides={**TINY, "train.out_dir": str(tmp_path / name), **kw})
+
+
+def test_paper_schedule_decays_exactly_after_epoch_20():
+    cfg = resolve("full")
+    assert _lr_at(cfg, 0) == 1e-4 and _lr_at(cfg, 19) == 1e-4
+    assert abs(_lr_at(cfg, 20) - 1e-5) < 1e-12 and abs(_lr_at(cfg, 39) - 1e-5) < 1e-12
+
+
+def test_resume_is_exact(tmp_path):
+    full = train(_cfg(tmp_path, "a", **{"train.max_steps": 4}), progress=False)
+    train(_cfg(tmp_path, "b", **{"train.max_steps": 2}), progress=False)
+    resumed = train(_cfg(tmp_path, "b", **{"train.max_steps": 4}), progress=False)
+    assert resumed["step"] == 4
+    a, b = full["model"].state_dict(), resumed["model"].state_dict()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    rows = read_log(tmp_path / "b" / "log.csv")
+    assert [r["step"] for r in rows] == [1, 2, 3, 4]
+    assert {"loss", "photometric", "smoothness", "consistency", "automask_frac"} <= set(rows[0])
+    ckpt = load_checkpoint(tmp_path / "b" / "last.pt")  # weights_only=True load
+    assert ckpt["step"] == 4 and ckpt["config"]["train"]["max_steps"] == 4
+    assert (tmp_path / "b" / "config.yaml").is_file()
+    model, cfg = load_model(tmp_path / "b" / "last.pt")
+    assert cfg.model.width == 8 and not model.training
+
+
+def test_lr_schedule_applied_per_epoch(tmp_path):
+    cfg = _cfg(tmp_path, "s", **{"train.epochs": 3, "train.lr_decay_epochs": [1], "train.lr": 1e-3})
+    out = train(cfg, progress=False)
+    lrs = {r["epoch"]: r["lr"] for r in read_log(tmp_path / "s" / "log.csv")}
+    assert lrs[0] == pytest.approx(1e-3) and lrs[1] == pytest.approx(1e-4) and lrs[2] == pytest.approx(1e-4)
+    assert out["epoch"] == 3
+
+
+def test_non_finite_loss_stops_with_the_step_and_term(tmp_path, monkeypatch):
+    import mi_lib.losses as L
+    real = L.total
+
+    def bad(*a, **k):
+        t = real(*a, **k)
+        t["photometric"] = t["photometric"] * float("nan")
+        return t
+    monkeypatch.setattr(L, "total", bad)
+    with pytest.raises(RuntimeError, match=r"step 1: term 'photometric'"):
+        train(_cfg(tmp_path, "n", **{"train.max_steps": 2}), progress=False)
+    assert not (tmp_path / "n" / "last.pt").exists()
+
+
+def test_keyboard_interrupt_saves_a_checkpoint(tmp_path, monkeypatch):
+    calls = []
+
+    def cb(step, row):
+        calls.append(step)
+        if step == 2:
+            raise KeyboardInterrupt
+    out = train(_cfg(tmp_path, "k", **{"train.max_steps": 10}), progress=False, callback=cb)
+    assert out["stopped"] == "interrupted" and load_checkpoint(tmp_path / "k" / "last.pt")["step"] == 2
+
+
+def test_cli_user_errors_exit_nonzero_without_traceback(capsys):
+    assert main(["--preset", "nope"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown preset 'nope'" in err and "Traceback" not in err
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_two_process_gloo_ddp_keeps_identical_weights(tmp_path):
+    script = tmp_path / "ddp.py"
+    script.write_text(f"""
+import os, torch, torch.distributed as dist
+from mi_lib.config import resolve
+from mi_lib.train import train
+cfg = resolve("full", overrides={{**{TINY!r}, "train.max_steps": 2, "train.out_dir": r"{tmp_path / 'ddp'}"}})
+out = train(cfg, progress=False)
+flat = torch.cat([p.detach().flatten() for p in out["model"].parameters()])
+gathered = [torch.zeros_like(flat) for _ in range(2)]
+dist.all_gather(gathered, flat)
+if dist.get_rank() == 0:
+    assert torch.equal(gathered[0], gathered[1]), "ranks diverged"
+    print("IDENTICAL", out["step"])
+dist.destroy_process_group()
+""")
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    r = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2",
+                        f"--master_port={_free_port()}", str(script)], capture_output=True, text=True, env=env,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "IDENTICAL 2" in r.stdout
