@@ -13,7 +13,7 @@ import torch
 from .config import Config, config_from_dict, config_to_dict
 
 __all__ = ["atomic_save", "save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state", "build_model",
-           "load_model", "shipped_checkpoint", "CheckpointError"]
+           "load_model", "shipped_checkpoint", "load_pretrained", "export_checkpoint", "CheckpointError"]
 
 
 class CheckpointError(ValueError):
@@ -122,3 +122,27 @@ def shipped_checkpoint(name: str = "full") -> Path:
         have = sorted(d.name for d in root.iterdir() if (d / "model.pt").is_file()) if root.is_dir() else []
         raise FileNotFoundError(f"no shipped checkpoint {name!r} (have: {', '.join(have) or 'none'})")
     return p
+
+
+def load_pretrained(name: str = "full", map_location="cpu"):
+    """The project's shipped, trained checkpoint ``name`` (full | monodepth2 | df | rp) -> (model in eval mode,
+    Config). The one helper notebooks use for a trained model; the checkpoints' training command and log lie beside
+    them in mi_lib/checkpoints/<name>/."""
+    return load_model(shipped_checkpoint(name), map_location)
+
+
+def export_checkpoint(src, dst_dir, command: str = "") -> Path:
+    """Training checkpoint ``src`` -> a small shipped model ``dst_dir/model.pt`` (weights + config + step, no
+    optimiser state), with the run's ``log.csv`` and ``config.yaml`` copied beside it and the command recorded."""
+    import shutil
+    ckpt = load_checkpoint(src)
+    dst = Path(dst_dir)
+    dst.mkdir(parents=True, exist_ok=True)
+    atomic_save({"model": ckpt["model"], "config": ckpt["config"], "epoch": ckpt["epoch"], "step": ckpt["step"],
+                 "format": ckpt.get("format", "mi_lib-1")}, dst / "model.pt")
+    for name in ("log.csv", "config.yaml"):
+        if (Path(src).parent / name).is_file():
+            shutil.copyfile(Path(src).parent / name, dst / name)
+    if command:
+        (dst / "command.txt").write_text(command.rstrip() + "\n")
+    return dst / "model.pt"

@@ -113,8 +113,12 @@ class MonoIndoor(nn.Module):
         K, inv_K = inputs[("K", 0)].repeat(n, 1, 1), inputs[("inv_K", 0)].repeat(n, 1, 1)
         later = torch.tensor([f > 0 for f in sources], device=target.device).repeat_interleave(B)
         src_aug = torch.cat([inputs[("color_aug", f, 0)] for f in sources])
-        pose = self.pose_net(target.repeat(n, 1, 1, 1), src_aug, later,
-                             outputs[("depth", 0, 0)].repeat(n, 1, 1, 1), K, inv_K)
+        if self.config.oracle_pose:  # diagnostics: the GT relative poses replace the pose network
+            T_gt = torch.cat([inputs[("T_gt", f)] for f in sources])
+            pose = {"T": T_gt, "T_init": T_gt, "T_res": [], "views": []}
+        else:
+            pose = self.pose_net(target.repeat(n, 1, 1, 1), src_aug, later,
+                                 outputs[("depth", 0, 0)].repeat(n, 1, 1, 1), K, inv_K)
         src = torch.cat([inputs[("color", f, 0)] for f in sources])
         for j, f in enumerate(sources):
             sl = slice(B * j, B * (j + 1))

@@ -190,6 +190,8 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=None, help="output folder (train.out_dir)")
     p.add_argument("--no-resume", action="store_true", help="start from scratch even if out/last.pt exists")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="overrides, e.g. train.lr=1e-4")
+    p.add_argument("--export", default=None, metavar="DIR",
+                   help="after training, write a small model.pt (no optimiser) with log and config into DIR")
     a = p.parse_args(argv)
     try:
         over = list(a.set)
@@ -201,6 +203,10 @@ def main(argv=None) -> int:
             over.append(f"train.out_dir={a.out}")
         cfg = resolve(a.preset or ("full" if not a.config else None), a.config, over)
         summary = train(cfg, resume=not a.no_resume)
+        if a.export and summary["stopped"] != "interrupted":
+            from .checkpoint import export_checkpoint
+            cmd = "python -m mi_lib.train " + " ".join(sys.argv[1:] if argv is None else argv)
+            print(f"exported {export_checkpoint(summary['checkpoint'], a.export, cmd)}")
     except (ValueError, FileNotFoundError, CheckpointError, NonFiniteLoss) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -1,0 +1,264 @@
+"""Procedural furnished rooms: the synthetic indoor world (MonoIndoor Sec. 1, challenge (i): "the depth range of indoor
+sequences varies a lot across different frames"; Sec. 3.2: a bathroom (~0.1-3 m) versus a lobby (~0.1-10 m)).
+
+A room is the axis-aligned box [0, Lx] x [0, Ly] x [0, Lz] metres in a world frame with z up (floor z = 0). Its size is
+set by a size parameter t in [0, 1], log-interpolated from a bathroom (2 x 2 x 2.4 m at t = 0) to a hall (12 x 8 x 4 m
+at t = 1), so the maximum visible depth changes by ~5x across scenes. Furniture are axis-aligned boxes: cabinets,
+tables (top + 4 legs), shelves (back, sides, boards), posters (2 cm thick) along a band by the walls, plus pillars and
+tables standing free in large rooms. The camera may move only inside the *clearing* (the central rectangle free of
+wall furniture) and away from free-standing objects (see ``trajectory.py``); objects reaching the clearing's edge are
+the "close to the camera" ones.
+
+Surfaces: room face ``f = 2 * axis + side`` (side 0 at the low coordinate, 1 at the high one: 0/1 walls x = 0 / Lx,
+2/3 walls y = 0 / Ly, 4 floor, 5 ceiling); box ``i`` face ``f`` is surface ``6 + 6 * i + f``. Each surface row of
+``Scene.surfaces`` is ``(material, su, sv, ou, ov, r, g, b)``: texture index, repeats per metre along the face's two
+in-plane axes (x,y,z minus the normal axis, in order), offsets (repeats) and an RGB tint.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .textures import TEXTURE_SIZE, make_texture
+
+__all__ = ["Scene", "make_scene", "scene_seed", "size_schedule", "SPLITS", "SMALL_ROOM", "LARGE_ROOM"]
+
+SPLITS = {"train": 0, "val": 1, "test": 2}
+SMALL_ROOM = (2.0, 2.0, 2.4)   # bathroom, t = 0
+LARGE_ROOM = (12.0, 8.0, 4.0)  # lobby / hall, t = 1
+
+
+@dataclass
+class Scene:
+    """A furnished room. Arrays are float64 metres unless stated.
+
+    size: (3,) room extents (Lx, Ly, Lz). box_lo, box_hi: (N, 3) furniture boxes. kinds: (N,) str object kind.
+    surfaces: (6 + 6N, 8) float64 surface table (see module docstring). textures: list of (T, T, 3) float32 albedo.
+    lights: (NL, 3) point-light positions; light_power: (NL,); ambient: float.
+    clearing: (2, 2) [[x0, y0], [x1, y1]] camera-allowed rectangle (before the camera margin); lane_y: the y of a
+    straight aisle through the clearing with no free-standing object near it (driving mode).
+    """
+    name: str
+    seed: int
+    t: float
+    size: np.ndarray
+    box_lo: np.ndarray
+    box_hi: np.ndarray
+    kinds: list
+    surfaces: np.ndarray
+    textures: list
+    lights: np.ndarray
+    light_power: np.ndarray
+    ambient: float
+    clearing: np.ndarray
+    lane_y: float
+    cache: dict = field(default_factory=dict, repr=False, compare=False)  # per-device tensors (render.py)
+
+    @property
+    def num_boxes(self) -> int:
+        return len(self.box_lo)
+
+
+def scene_seed(seed: int, split: str, index: int) -> int:
+    """Seed of scene ``index`` of ``split``; splits draw from disjoint SeedSequence streams (train/val/test)."""
+    if split not in SPLITS:
+        raise ValueError(f"split must be one of {tuple(SPLITS)}; got {split!r}")
+    return int(np.random.SeedSequence([int(seed), SPLITS[split], int(index)]).generate_state(1, np.uint64)[0] >> 1)
+
+
+def size_schedule(index: int) -> float:
+    """Room-size parameter of the i-th scene of a split: 0, 1, 0.5, 0.25, 0.75, ... (van der Corput after the two
+    extremes), so any split with >= 2 scenes spans bathroom to hall. make_scene jitters it slightly."""
+    if index == 0:
+        return 0.0
+    if index == 1:
+        return 1.0
+    n, denom, out = index - 1, 1.0, 0.0
+    while n:
+        denom *= 2
+        n, r = divmod(n, 2)
+        out += r / denom
+    return out
+
+
+class _Builder:
+    def __init__(self, rng):
+        self.rng = rng
+        self.lo, self.hi, self.kinds, self.surf = [], [], [], []
+        self.textures, self.repeat = [], []
+
+    def material(self, kind, repeat):
+        self.textures.append(make_texture(kind, self.rng, TEXTURE_SIZE))
+        self.repeat.append(repeat)
+        return len(self.textures) - 1
+
+    def face_rows(self, mat, lo=None, size=None, fit=False):
+        """6 surface rows for one material; ``fit`` maps the texture exactly once onto each face (posters)."""
+        rows = []
+        for f in range(6):
+            a = f // 2
+            u_ax, v_ax = [ax for ax in range(3) if ax != a]
+            if fit:
+                su, sv = 1.0 / size[u_ax], 1.0 / size[v_ax]
+                ou, ov = -lo[u_ax] * su, -lo[v_ax] * sv
+            else:
+                su = sv = 1.0 / self.repeat[mat]
+                ou, ov = self.rng.random(2)
+            tint = self.rng.uniform(0.9, 1.1, 3)
+            rows.append([mat, su, sv, ou, ov, *tint])
+        return rows
+
+    def box(self, lo, hi, kind, mat, fit=False):
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        if np.any(hi - lo <= 1e-3):
+            return
+        self.lo.append(lo)
+        self.hi.append(hi)
+        self.kinds.append(kind)
+        self.surf.extend(self.face_rows(mat, lo, hi - lo, fit))
+
+
+def _wall_frame(wall, L):
+    """Wall w: returns (along-axis, normal-axis, normal-coordinate of the wall, inward sign)."""
+    return [(0, 1, 0.0, 1), (0, 1, L[1], -1), (1, 0, 0.0, 1), (1, 0, L[0], -1)][wall]
+
+
+def _place(b, along, normal, w0, depth_sign, s0, s1, d0, d1, z0, z1, kind, mat):
+    lo, hi = np.zeros(3), np.zeros(3)
+    lo[along], hi[along] = s0, s1
+    n0, n1 = sorted((w0 + depth_sign * d0, w0 + depth_sign * d1))
+    lo[normal], hi[normal] = n0, n1
+    lo[2], hi[2] = z0, z1
+    b.box(lo, hi, kind, mat)
+
+
+def _wall_object(b, rng, wall, L, band, s0, s1, mats):
+    along, normal, w0, sign = _wall_frame(wall, L)
+    kind = rng.choice(["cabinet", "cabinet", "shelf", "table"])
+    depth = rng.uniform(0.35, 1.0) * band if rng.random() < 0.6 else band  # some reach the clearing: close objects
+    if kind == "cabinet":
+        _place(b, along, normal, w0, sign, s0, s1, 0, depth, 0, rng.uniform(0.4, min(1.3, L[2] - 0.5)), kind,
+               mats["furniture"][rng.integers(len(mats["furniture"]))])
+    elif kind == "shelf":
+        h, th = rng.uniform(1.5, min(2.3, L[2] - 0.1)), 0.03
+        m = mats["furniture"][rng.integers(len(mats["furniture"]))]
+        _place(b, along, normal, w0, sign, s0, s1, 0, th, 0, h, kind, m)  # back panel
+        _place(b, along, normal, w0, sign, s0, s0 + th, 0, depth, 0, h, kind, m)  # sides
+        _place(b, along, normal, w0, sign, s1 - th, s1, 0, depth, 0, h, kind, m)
+        for zb in np.linspace(0.05, h - th, int(rng.integers(3, 5))):  # boards (the last is the top)
+            _place(b, along, normal, w0, sign, s0, s1, 0, depth, zb, zb + th, kind,
+                   mats["furniture"][rng.integers(len(mats["furniture"]))] if rng.random() < 0.3 else m)
+    else:
+        _table(b, rng, along, normal, w0, sign, s0, s1, 0.0, depth, mats)
+
+
+def _table(b, rng, along, normal, w0, sign, s0, s1, d0, d1, mats):
+    h, th, leg = rng.uniform(0.7, 0.8), 0.04, 0.05
+    m = mats["furniture"][rng.integers(len(mats["furniture"]))]
+    _place(b, along, normal, w0, sign, s0, s1, d0, d1, h - th, h, "table", m)
+    for sa in ((s0, s0 + leg), (s1 - leg, s1)):
+        for da in ((d0, d0 + leg), (d1 - leg, d1)):
+            _place(b, along, normal, w0, sign, *sa, *da, 0, h - th, "table", m)
+
+
+def make_scene(seed: int, t: float | None = None, name: str | None = None) -> Scene:
+    """Build a furnished room, deterministic in ``seed``.
+
+    Args:
+        seed: any int (use :func:`scene_seed` for split-disjoint scenes).
+        t: room-size parameter in [0, 1] (0 bathroom 2 x 2 x 2.4 m, 1 hall 12 x 8 x 4 m); None draws it from the seed.
+            It is jittered by +-0.04 and the aspect by +-8 %, so no two scenes are the same size.
+        name: label (default ``"scene-<seed>"``).
+    Returns:
+        :class:`Scene`.
+    """
+    rng = np.random.default_rng(int(seed))
+    t = float(rng.random() if t is None else t)
+    if not 0.0 <= t <= 1.0:
+        raise ValueError(f"room-size parameter t must be in [0, 1]; got {t}")
+    t = float(np.clip(t + rng.uniform(-0.04, 0.04), 0.0, 1.0))
+    (sx, sy, sz), (bx, by, bz) = SMALL_ROOM, LARGE_ROOM
+    Lx = sx * (bx / sx) ** t * rng.uniform(0.95, 1.08)
+    Ly = sy * (by / sy) ** t * rng.uniform(0.95, 1.08)
+    Lz = sz + (bz - sz) * t + rng.uniform(-0.05, 0.1)
+    if Ly > Lx:
+        Lx, Ly = Ly, Lx
+    L = np.array([Lx, Ly, Lz])
+    band = float(np.clip(0.12 * min(Lx, Ly) + 0.2, 0.45, 1.5))
+    clearing = np.array([[band, band], [Lx - band, Ly - band]])
+
+    b = _Builder(rng)
+    wall_kinds = ["plaster" if rng.random() < 0.2 else rng.choice(["paint", "brick", "tiles", "concrete", "paint"])
+                  for _ in range(4)]
+    reps = {"plaster": 2.0, "paint": rng.uniform(0.8, 2.0), "brick": rng.uniform(1.0, 1.6),
+            "tiles": rng.uniform(0.6, 1.6), "concrete": rng.uniform(1.5, 3.0), "wood": rng.uniform(0.6, 1.2),
+            "carpet": rng.uniform(1.0, 2.0), "fabric": rng.uniform(0.5, 1.0)}
+    wall_mats = [b.material(k, reps[k]) for k in wall_kinds]
+    floor_kind = rng.choice(["tiles", "wood", "carpet", "concrete"])
+    floor_mat = b.material(floor_kind, reps[floor_kind])
+    ceil_kind = rng.choice(["plaster", "tiles", "concrete"])
+    ceil_mat = b.material(ceil_kind, reps[ceil_kind])
+    mats = {"furniture": [b.material(k, reps[k]) for k in rng.choice(["wood", "fabric", "paint", "concrete", "tiles",
+                                                                      "wood"], 3, replace=False)]}
+    pillar_kind = rng.choice(["concrete", "brick", "paint"])
+    mats["pillar"] = b.material(pillar_kind, reps[pillar_kind])
+    room_rows = []
+    for f in range(6):
+        mat = [wall_mats[0], wall_mats[1], wall_mats[2], wall_mats[3], floor_mat, ceil_mat][f]
+        room_rows.extend(b.face_rows(mat)[f:f + 1])
+
+    # furniture along the walls, inside the band outside the clearing
+    for wall in range(4):
+        along, _, _, _ = _wall_frame(wall, L)
+        s = rng.uniform(0.0, 0.6)
+        end = L[along]
+        while s < end - 0.3:
+            width = min(rng.uniform(0.4, 0.8 + 0.12 * end), end - s)
+            if rng.random() < 0.8 and width > 0.3:
+                _wall_object(b, rng, wall, L, band, s, s + width, mats)
+            s += width + rng.uniform(0.2, 0.6) * (1 + 0.3 * end)
+    # posters on the walls (thin boxes, texture fitted once)
+    for _ in range(int(rng.integers(2, 6))):
+        wall = int(rng.integers(4))
+        along, normal, w0, sign = _wall_frame(wall, L)
+        pw = rng.uniform(0.3, min(1.2, 0.35 + 0.08 * L[along]))
+        ph = pw * rng.uniform(0.6, 1.4)
+        s0 = rng.uniform(0.1, max(0.11, L[along] - pw - 0.1))
+        z0 = rng.uniform(0.9, max(0.91, L[2] - ph - 0.15))
+        lo, hi = np.zeros(3), np.zeros(3)
+        lo[along], hi[along] = s0, s0 + pw
+        lo[normal], hi[normal] = sorted((w0, w0 + sign * 0.02))
+        lo[2], hi[2] = z0, z0 + ph
+        b.box(lo, hi, "poster", b.material("poster", 1.0), fit=True)
+    # free-standing pillars and tables in large clearings, away from the driving lane
+    cw = clearing[1] - clearing[0]
+    lane_y = float(clearing[0, 1] + cw[1] * rng.uniform(0.4, 0.6))
+    if min(cw) >= 3.0:
+        n_islands = int(rng.integers(1, 2 + int(cw[0] * cw[1] / 12)))
+        for _ in range(n_islands):
+            kind = "pillar" if rng.random() < 0.6 else "table"
+            hx, hy = (rng.uniform(0.15, 0.35),) * 2 if kind == "pillar" else rng.uniform([0.4, 0.3], [0.8, 0.5])
+            for _try in range(20):
+                cx = rng.uniform(clearing[0, 0] + 0.8 + hx, clearing[1, 0] - 0.8 - hx)
+                cy = rng.uniform(clearing[0, 1] + 0.8 + hy, clearing[1, 1] - 0.8 - hy)
+                if abs(cy - lane_y) > hy + 0.9:
+                    break
+            else:
+                continue
+            if kind == "pillar":
+                b.box([cx - hx, cy - hy, 0.0], [cx + hx, cy + hy, L[2]], "pillar", mats["pillar"])
+            else:
+                _table(b, rng, 0, 1, 0.0, 1, cx - hx, cx + hx, cy - hy, cy + hy, mats)
+
+    n_lights = int(np.clip(round(Lx * Ly / 15), 1, 6))
+    gx = max(1, int(round(np.sqrt(n_lights * Lx / Ly))))
+    gy = max(1, int(np.ceil(n_lights / gx)))
+    xs, ys = (np.arange(gx) + 0.5) / gx * Lx, (np.arange(gy) + 0.5) / gy * Ly
+    lights = np.array([[x + rng.uniform(-0.2, 0.2), y + rng.uniform(-0.2, 0.2), Lz - 0.25] for x in xs for y in ys])
+    power = rng.uniform(0.8, 1.2, len(lights))
+    surfaces = np.array(room_rows + b.surf, dtype=np.float64)
+    return Scene(name=name or f"scene-{seed}", seed=int(seed), t=t, size=L,
+                 box_lo=np.array(b.lo).reshape(-1, 3), box_hi=np.array(b.hi).reshape(-1, 3), kinds=b.kinds,
+                 surfaces=surfaces, textures=b.textures, lights=lights, light_power=power,
+                 ambient=float(rng.uniform(0.3, 0.4)), clearing=clearing, lane_y=lane_y)

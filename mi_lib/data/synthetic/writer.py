@@ -1,0 +1,128 @@
+"""Write synthetic sequences to disk in the 7-Scenes layout (MonoIndoor Sec. 4.1 evaluates on 7-Scenes; the same
+reader, ``mi_lib.data.sevenscenes``, then serves synthetic and real data).
+
+Layout under ``out_dir``::
+
+    seq-01/frame-000000.color.png   8-bit RGB
+    seq-01/frame-000000.depth.png   uint16 millimetres, 0 = invalid (depth beyond 65.534 m is clipped)
+    seq-01/frame-000000.pose.txt    4x4 camera-to-world T_w_c
+    seq-01/camera-intrinsics.txt    3x3 K at the written resolution
+    TrainSplit.txt | ValSplit.txt | TestSplit.txt   "sequence1", "sequence2", ... (written last)
+    synthetic.json                  generation parameters
+
+Each sequence is rendered into a hidden ``.seq-XX.partial`` folder and renamed to ``seq-XX`` only when complete, so an
+interrupted run never leaves a folder that looks complete (the reader refuses ``.partial`` folders).
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+
+import cv2
+import numpy as np
+
+from ..common import check_resolution
+from ..io import write_text
+from .dataset import SyntheticDataset
+from .scene import SPLITS
+from .trajectory import MODES
+
+__all__ = ["write_sequences", "SPLIT_FILES", "sequence_dir_name"]
+
+SPLIT_FILES = {"train": "TrainSplit.txt", "val": "ValSplit.txt", "test": "TestSplit.txt"}
+
+
+def sequence_dir_name(i: int) -> str:
+    """0-based sequence index -> 7-Scenes folder name ``seq-01``, ``seq-02``, ..."""
+    return f"seq-{i + 1:02d}"
+
+
+def _fmt_matrix(M: np.ndarray) -> str:
+    return "\n".join(" ".join(f"{v:.10e}" for v in row) for row in np.asarray(M, dtype=np.float64)) + "\n"
+
+
+def _write_png(path, img):
+    if img.ndim == 3:
+        img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
+    if not cv2.imwrite(path, img):
+        raise OSError(f"could not write {path}")
+
+
+def write_sequences(out_dir, num_scenes: int, frames: int, height: int, width: int, mode: str = "handheld",
+                    seed: int = 0, split: str = "train", stride: int | None = None,
+                    trans_per_frame: float | None = None, rot_per_frame: float | None = None,
+                    exposure_std: float = 0.03, overwrite: bool = False, progress: bool = True) -> list[str]:
+    """Render ``num_scenes`` sequences of ``frames`` kept frames at (height, width) into ``out_dir``.
+
+    The frames are exactly those of ``SyntheticDataset(split, num_scenes, frames, height, width, mode, seed=seed,
+    stride=..., ...)``: reading them back with ``SevenScenesDataset(out_dir, height=height, width=width)`` gives
+    the same samples up to 8-bit colour (lossless) and 1 mm depth quantisation.
+
+    Raises:
+        ValueError: non-positive counts, a size that is not a positive multiple of 32, unknown mode or split, or an
+            existing complete sequence folder without ``overwrite``.
+    Returns:
+        the written sequence folders.
+    """
+    for name, v in (("num_scenes", num_scenes), ("frames", frames)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v <= 0:
+            raise ValueError(f"{name} must be a positive integer; got {v!r}")
+    check_resolution(height, width)
+    if mode not in MODES:
+        raise ValueError(f"unknown mode {mode!r}; expected one of {MODES}")
+    if split not in SPLITS:
+        raise ValueError(f"unknown split {split!r}; expected one of {tuple(SPLITS)}")
+    out_dir = os.fspath(out_dir)
+    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
+        raise ValueError(f"output path exists and is not a folder: {out_dir}")
+    names = [sequence_dir_name(i) for i in range(num_scenes)]
+    existing = [n for n in names if os.path.exists(os.path.join(out_dir, n))]
+    if existing and not overwrite:
+        raise ValueError(f"{os.path.join(out_dir, existing[0])} already exists ({len(existing)} of {num_scenes} "
+                         f"sequence folders); choose another output folder or pass overwrite=True (--overwrite)")
+    ds = SyntheticDataset(split, num_scenes, frames, height, width, mode, frame_ids=(0,), seed=seed, stride=stride,
+                          trans_per_frame=trans_per_frame, rot_per_frame=rot_per_frame, exposure_std=exposure_std,
+                          cache=False)
+    os.makedirs(out_dir, exist_ok=True)
+    from tqdm.auto import tqdm
+    bar = tqdm(total=num_scenes * frames, desc=f"synthetic {split} ({mode})", unit="frame", disable=not progress)
+    written = []
+    try:
+        for i, name in enumerate(names):
+            final = os.path.join(out_dir, name)
+            tmp = os.path.join(out_dir, f".{name}.partial")
+            shutil.rmtree(tmp, ignore_errors=True)  # leftovers of an interrupted run
+            os.makedirs(tmp)
+            with open(os.path.join(tmp, "camera-intrinsics.txt"), "w") as fh:
+                fh.write(_fmt_matrix(ds.K))
+            for k in range(frames):
+                rgb, depth = ds.frame(i, k)
+                mm = np.clip(np.round(depth.astype(np.float64) * 1000.0), 0, 65534).astype(np.uint16)
+                stem = os.path.join(tmp, f"frame-{k:06d}")
+                _write_png(stem + ".color.png", rgb)
+                _write_png(stem + ".depth.png", mm)
+                with open(stem + ".pose.txt", "w") as fh:
+                    fh.write(_fmt_matrix(ds.pose(i, k)))
+                bar.update(1)
+            if os.path.exists(final):  # overwrite: swap in the new folder, then remove the old one
+                old = os.path.join(out_dir, f".{name}.old")
+                shutil.rmtree(old, ignore_errors=True)
+                os.replace(final, old)
+                os.replace(tmp, final)
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                os.replace(tmp, final)
+            written.append(final)
+    finally:
+        bar.close()
+    meta = {"generator": "mi_lib.data.synthetic.write_sequences", "split": split, "mode": mode, "seed": int(seed),
+            "num_scenes": int(num_scenes), "frames": int(frames), "height": int(height), "width": int(width),
+            "stride": ds.trajectory(0).stride, "trans_per_frame": ds.trajectory(0).trans_per_frame,
+            "rot_per_frame": ds.trajectory(0).rot_per_frame, "exposure_std": exposure_std,
+            "sequences": {n: {"scene": ds.scene_name(i), "scene_seed": ds.scene_seed(i),
+                              "room_size_m": [round(float(x), 4) for x in ds.scene(i).size]}
+                          for i, n in enumerate(names)}}
+    write_text(os.path.join(out_dir, "synthetic.json"), json.dumps(meta, indent=1) + "\n")
+    write_text(os.path.join(out_dir, SPLIT_FILES[split]), "".join(f"sequence{i + 1}\n" for i in range(num_scenes)))
+    return written
