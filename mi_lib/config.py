@@ -61,7 +61,8 @@ class TrainConfig:
     num_workers: int = 0
     log_every: int = 20             # steps between metric-log rows
     val_every: int = 0              # steps between validations (0: once per epoch)
-    ckpt_every: int = 200           # steps between checkpoints
+    ckpt_every: int = 200           # steps between checkpoints (out_dir/last.pt)
+    keep_every: int = 0             # > 0: also keep out_dir/step_NNNNNN.pt every this many steps
     out_dir: str = "runs/default"
     init_from: str = ""             # checkpoint to initialise the weights from (fine-tuning, e.g. NYUv2 -> 7-Scenes)
     threads: int = 0                # torch.set_num_threads on CPU (0: leave as is)

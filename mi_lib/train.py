@@ -156,6 +156,8 @@ def train(cfg: Config, resume: bool = True, progress: bool = True, callback=None
                     log.write(step=step, epoch=epoch, split="val", **validate(model, val_set, device))
                 if is_main and (step % tc.ckpt_every == 0):
                     save_checkpoint(ckpt_path, model, cfg, optimizer, scheduler, epoch, step)
+                if is_main and tc.keep_every > 0 and step % tc.keep_every == 0:
+                    save_checkpoint(out / f"step_{step:06d}.pt", model, cfg, optimizer, scheduler, epoch, step)
                 if tc.max_minutes > 0 and time.time() - t_start > tc.max_minutes * 60:
                     stopped = "time budget"
                     raise StopIteration
