@@ -28,6 +28,7 @@ def atomic_save(obj, path) -> None:
     os.close(fd)
     try:
         torch.save(obj, tmp)
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
@@ -132,13 +133,14 @@ def load_pretrained(name: str = "full", map_location="cpu"):
 
 
 def export_checkpoint(src, dst_dir, command: str = "") -> Path:
-    """Training checkpoint ``src`` -> a small shipped model ``dst_dir/model.pt`` (weights + config + step, no
-    optimiser state), with the run's ``log.csv`` and ``config.yaml`` copied beside it and the command recorded."""
+    """Training checkpoint ``src`` -> a small shipped model ``dst_dir/model.pt`` (float16 weights, loaded back into
+    float32 parameters; config; step; no optimiser state), with the run's ``log.csv`` and ``config.yaml`` copied beside it and the command recorded."""
     import shutil
     ckpt = load_checkpoint(src)
     dst = Path(dst_dir)
     dst.mkdir(parents=True, exist_ok=True)
-    atomic_save({"model": ckpt["model"], "config": ckpt["config"], "epoch": ckpt["epoch"], "step": ckpt["step"],
+    weights = {k: v.half() if v.is_floating_point() else v for k, v in ckpt["model"].items()}  # half the size
+    atomic_save({"model": weights, "config": ckpt["config"], "epoch": ckpt["epoch"], "step": ckpt["step"],
                  "format": ckpt.get("format", "mi_lib-1")}, dst / "model.pt")
     for name in ("log.csv", "config.yaml"):
         if (Path(src).parent / name).is_file():

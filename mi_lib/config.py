@@ -38,6 +38,7 @@ class ModelConfig:
     # Residual pose (Sec. 3.3): number of residual PoseNet blocks k (0 = Monodepth2's single PoseNet)
     num_residual: int = 1
     residual_zero_init: bool = True  # residual heads start at the identity pose
+    pose_width: int = 0             # ResNet base width of the pose encoder (0: same as ``width``)
     oracle_pose: bool = False       # teaching/diagnostics: use the GT ("T_gt", f) instead of the pose network
 
 

@@ -51,7 +51,7 @@ class MonoIndoor(nn.Module):
             else:  # ScaleCNN / ScaleNet: own ResNet encoder on the image
                 kw.update(num_layers=18, width=cfg.width)
             self.scale_net = build_scale_net(cfg.scale_net, **kw)
-        self.pose_net = ResidualPoseNet(cfg.num_layers, cfg.width, cfg.num_residual, cfg.pretrained,
+        self.pose_net = ResidualPoseNet(cfg.num_layers, cfg.pose_width or cfg.width, cfg.num_residual, cfg.pretrained,
                                         cfg.residual_zero_init)
 
     # ----------------------------------------------------------------------------------------------- depth

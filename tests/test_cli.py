@@ -80,7 +80,8 @@ def test_export_is_small_and_loads(ckpt, tmp_path):
     m, cfg = load_model(p)
     m0, _ = load_model(ckpt)
     x = torch.rand(1, 3, 64, 64)
-    assert torch.equal(m.predict_depth(x), m0.predict_depth(x))
+    assert torch.allclose(m.predict_depth(x), m0.predict_depth(x), rtol=2e-2)  # float16 storage
+    assert next(m.parameters()).dtype == torch.float32
     assert (tmp_path / "exp" / "command.txt").read_text().startswith("python -m mi_lib.train")
     with pytest.raises(FileNotFoundError, match="no shipped checkpoint 'nope'"):
         shipped_checkpoint("nope")
