@@ -4,7 +4,6 @@ from __future__ import annotations
 import os
 import random
 import tempfile
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -117,7 +116,7 @@ def load_model(path, map_location="cpu", config: Config | None = None):
 
 def shipped_checkpoint(name: str = "full") -> Path:
     """Path of a checkpoint shipped with the package (mi_lib/checkpoints/<name>/model.pt), made by mi_lib.train."""
-    root = Path(str(resources.files("mi_lib") / "checkpoints"))
+    root = Path(__file__).resolve().parent / "checkpoints"
     p = root / name / "model.pt"
     if not p.is_file():
         have = sorted(d.name for d in root.iterdir() if (d / "model.pt").is_file()) if root.is_dir() else []

@@ -1,17 +1,17 @@
-"""Residual pose estimation (MonoIndoor Sec. 3.3, Eq. 9-12).
+"""Residual pose estimation (MonoIndoor Sec. 3.3, Eq. 12-15 of the paper's LaTeX source).
 
 Frame conventions (``mi_lib.geometry``): ``T_src_tgt`` maps target-camera points to source-camera points, which is
 what ``warp`` needs (the paper's ``T_{t->t'} = T^{-1}_{t'->t}``). Compose right to left.
 
 * Stage 0, the initial PoseNet, sees (I_t, I_src) in temporal order and predicts ``A_0 = T_src_tgt`` (inverted
   for an earlier source, as Monodepth2). Warping the source with it gives the first virtual view
-  ``V_1 = I_src<proj(D_t, A_0)>`` (Eq. 9).
+  ``V_1 = I_src<proj(D_t, A_0)>`` (Eq. 12).
 * ``V_i`` is the source re-rendered as if seen from a virtual camera ``v_i``: the one that would coincide with the
   target if all poses so far were right. The residual PoseNet i sees (I_t, V_i) and predicts
   ``A_i = T_vi_tgt``, target-camera points -> virtual-camera-i points; the next view is
-  ``V_{i+1} = V_i<proj(D_t, A_i)>`` (Eq. 10-11, the paper's ``T^{res -1}_{t'_i -> t}``).
+  ``V_{i+1} = V_i<proj(D_t, A_i)>`` (Eq. 13-14, the paper's ``T^{res -1}_{t'_i -> t}``).
 * Since ``A_0 = T_src_v1`` and ``A_i = T_vi_v(i+1)`` with ``v_(k+1)`` the target itself, the final pose is the
-  product (Eq. 12, ``T_{t->t'} = T^{-1}_{t'_0->t} ... T^{-1}_{t'_k->t}``)::
+  product (Eq. 15, ``T_{t->t'} = T^{-1}_{t'_0->t} ... T^{-1}_{t'_k->t}``)::
 
       T_src_tgt = A_0 @ A_1 @ ... @ A_k
 
@@ -33,7 +33,7 @@ __all__ = ["ResidualPoseNet", "compose_residual"]
 
 
 def compose_residual(A0: torch.Tensor, residuals) -> torch.Tensor:
-    """Eq. 12: ``T_src_tgt = A_0 @ A_1 @ ... @ A_k``. A0 (B, 4, 4); residuals: sequence of (B, 4, 4) ``T_vi_tgt``."""
+    """Eq. 15: ``T_src_tgt = A_0 @ A_1 @ ... @ A_k``. A0 (B, 4, 4); residuals: sequence of (B, 4, 4) ``T_vi_tgt``."""
     T = A0
     for A in residuals:
         T = T @ A
@@ -91,7 +91,7 @@ class ResidualPoseNet(nn.Module):
             depth: (B, 1, H, W) target depth, metres (needed when num_residual > 0).
             K, inv_K: (B, 4, 4) intrinsics at (H, W).
         Returns:
-            dict with "T" (B, 4, 4) the final composed ``T_src_tgt`` (Eq. 12), "T_init" ``A_0``,
+            dict with "T" (B, 4, 4) the final composed ``T_src_tgt`` (Eq. 15), "T_init" ``A_0``,
             "T_res" list of ``A_i``, "views" list of the intermediate synthesized views ``V_1..V_k`` (B, 3, H, W).
         """
         A0 = self.initial(target, source, later)
@@ -100,7 +100,7 @@ class ResidualPoseNet(nn.Module):
             raise ValueError("residual pose estimation needs the target depth (B, 1, H, W)")
         view, A = source, A0
         for i in range(self.num_residual):
-            view, _ = warp(view, depth, A, K, inv_K)  # V_{i+1} = V_i<proj(D_t, A_i)>, with V_0 = I_src
+            view, _ = warp(view, depth, A, K, inv_K)  # V_{i+1} = V_i<proj(D_t, A_i)> (Eq. 13-14), V_0 = I_src
             out["views"].append(view)
             A = self.residual(i, target, view)
             out["T_res"].append(A)

@@ -92,7 +92,7 @@ def views_panel(target, views, titles, errors=None, figsize=(12, 3)):
     return fig
 
 
-def point_cloud_figure(depth, image, K, stride: int = 2, elev: float = -70, azim: float = -90, figsize=(6, 5)):
+def point_cloud_figure(depth, image, K, stride: int = 2, elev: float = 20, azim: float = -60, figsize=(6, 5)):
     """3D scatter of a depth map back-projected with K (3x3), coloured by the image (fixed view; rotatable with an
     interactive matplotlib backend such as ipympl)."""
     import matplotlib.pyplot as plt
@@ -107,6 +107,6 @@ def point_cloud_figure(depth, image, K, stride: int = 2, elev: float = -70, azim
     ax = fig.add_subplot(projection="3d")
     ax.scatter(x[m], d[m], -y[m], c=rgb[m].reshape(-1, 3), s=2, depthshade=False)
     ax.set_xlabel("x (m)"), ax.set_ylabel("z (m)"), ax.set_zlabel("-y (m)")
-    ax.view_init(elev=20, azim=azim if azim != -90 else -60)
+    ax.view_init(elev=elev, azim=azim)
     fig.tight_layout()
     return fig

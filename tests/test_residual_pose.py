@@ -1,4 +1,4 @@
-"""Residual pose (Sec. 3.3, Eq. 9-12): frame conventions and composition on the synthetic world with GT depth."""
+"""Residual pose (Sec. 3.3, Eq. 12-15): frame conventions and composition on the synthetic world with GT depth."""
 import math
 
 import pytest

@@ -1,0 +1,320 @@
+"""Notebook 04, the Monodepth2 baseline (MonoIndoor Sec. 3.1-3.2, Eq. 8): figure and widget callbacks.
+
+* :func:`network_shapes` / :func:`format_shapes`: feature and output shapes per scale of ResnetEncoder + DepthDecoder,
+  :func:`parameter_counts` faithful (width 64) versus tiny (width 16).
+* :func:`sigma_of_depth`: the inverse of Eq. 8 (which sigmoid value a depth needs under a fixed [min, max] range).
+* :func:`load_rooms`: frames of the smallest (bathroom) and largest (hall) synthetic test rooms with GT depth.
+* :func:`room_stats`, :func:`wasted_fraction`: depth statistics per room and how much of the fixed prior it wastes.
+* Figures: :func:`draw_disp_to_depth` (widget: min/max depth), :func:`draw_room_histograms`,
+  :func:`draw_multiscale`, :func:`draw_prediction` (widget: frame); :func:`figure_widget` turns any ``draw_*``
+  function into an interactive figure driven by ``ipywidgets.interactive_output`` (also used by notebooks 05, 06).
+
+Presentation code only: every computation calls ``mi_lib`` (``geometry.disp_to_depth``, the networks, the model).
+"""
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import torch
+
+from ..data.synthetic import SyntheticDataset
+from ..evaluate import protocol_for
+from ..geometry import disp_to_depth
+from ..metrics import evaluate_depth
+from ..networks import DepthDecoder, ResnetEncoder, decoder_channels
+from ..viz import colorize_depth
+
+__all__ = ["figure_png", "figure_widget", "network_shapes", "format_shapes", "parameter_counts", "sigma_of_depth",
+           "load_rooms", "room_stats", "wasted_fraction", "draw_disp_to_depth", "draw_room_histograms", "draw_multiscale", "predict_rooms",
+           "draw_prediction", "ROOM_NAMES"]
+
+ROOM_NAMES = ("bathroom", "hall")  # synthetic test scenes 0 (size t = 0) and 1 (t = 1)
+_COLORS = {"bathroom": "tab:blue", "hall": "tab:orange"}
+
+
+def figure_png(fig, dpi: int = 100) -> bytes:
+    """A matplotlib Figure as PNG bytes (the figure is closed)."""
+    import io
+
+    import matplotlib.pyplot as plt
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def figure_widget(fn, controls: dict, *args, rows=None, **fixed):
+    """An interactive figure: ``fn(*args, **fixed, **{name: control.value})`` (a ``draw_*`` function returning a
+    Figure) drawn into an ``ipywidgets.Image`` and redrawn by ``ipywidgets.interactive_output`` whenever a control in
+    ``controls`` ({keyword: widget}) changes. Returns a ``VBox`` (control rows, then the image) to ``display``.
+
+    ``rows``: list of lists of control names, one ``HBox`` per row (default: all controls in one row).
+
+    Why an Image rather than drawing into interactive_output's ``Output`` widget: (1) ipywidgets 8.1 flushes inline
+    figures inside the Output only when the matplotlib backend is named "module://matplotlib_inline.backend_inline",
+    while matplotlib >= 3.9 names it "inline"; (2) under ``nbconvert --execute`` (nbclient 0.10) every output that
+    lands in an Output widget makes nbclient send a comm message on the shell socket, and that intermittently stalls
+    the next cell for the whole ``--ExecutePreprocessor.timeout``. An Image value update goes kernel -> frontend only.
+    """
+    import ipywidgets as widgets
+    image = widgets.Image(format="png")
+
+    @functools.wraps(fn)
+    def render(**kwargs):
+        image.value = figure_png(fn(*args, **fixed, **kwargs))
+
+    widgets.interactive_output(render, controls)  # draws once now, then on every change
+    rows = rows or [list(controls)]
+    return widgets.VBox([widgets.HBox([controls[k] for k in r]) for r in rows] + [image])
+
+
+def _count(module) -> int:
+    return int(sum(p.numel() for p in module.parameters()))
+
+
+def _build(width: int, num_layers: int = 18):
+    enc = ResnetEncoder(num_layers, pretrained=False, width=width)
+    dec = DepthDecoder(enc.num_ch_enc, range(4), num_ch_dec=decoder_channels(width))
+    return enc, dec
+
+
+@torch.no_grad()
+def network_shapes(width: int = 16, height: int = 96, img_width: int = 128, num_layers: int = 18) -> list:
+    """Rows ``(name, shape)`` for the input, the 5 encoder features and the 4 decoder outputs ("disp", s).
+
+    Runs ``ResnetEncoder(num_layers, width)`` + ``DepthDecoder`` on a zero image (1, 3, height, img_width).
+    """
+    enc, dec = _build(width, num_layers)
+    enc.eval(), dec.eval()
+    x = torch.zeros(1, 3, height, img_width)
+    feats = enc(x)
+    out = dec(feats)
+    rows = [("input image", tuple(x.shape))]
+    rows += [(f"econv{i + 1} (1/{2 ** (i + 1)})", tuple(f.shape)) for i, f in enumerate(feats)]
+    rows += [(f"('disp', {s}) (1/{2 ** s})", tuple(out[("disp", s)].shape)) for s in sorted(k[1] for k in out)]
+    return rows
+
+
+def format_shapes(rows) -> str:
+    """``network_shapes`` rows -> fixed-width text table."""
+    w = max(len(n) for n, _ in rows) + 2
+    return "\n".join(n.ljust(w) + str(s) for n, s in rows)
+
+
+def parameter_counts(widths=(64, 16), num_layers: int = 18) -> dict:
+    """{width: {"encoder": n, "decoder": n, "total": n}} for ResnetEncoder + DepthDecoder at each width."""
+    out = {}
+    for w in widths:
+        enc, dec = _build(w, num_layers)
+        out[w] = {"encoder": _count(enc), "decoder": _count(dec), "total": _count(enc) + _count(dec)}
+    return out
+
+
+def sigma_of_depth(depth, min_depth: float, max_depth: float):
+    """Inverse of Eq. 8: the sigmoid value sigma giving ``depth`` under a fixed [min, max] range (array in, array
+    out). sigma = (1/d - 1/max) / (1/min - 1/max); depths outside the range give sigma outside [0, 1]."""
+    d = np.asarray(depth, dtype=np.float64)
+    return (1.0 / d - 1.0 / max_depth) / (1.0 / min_depth - 1.0 / max_depth)
+
+
+def load_rooms(height: int = 96, width: int = 128, num_frames: int = 4, split: str = "test", seed: int = 0,
+               candidates: int = 16, frame_step: int = 2) -> dict:
+    """Frames of the smallest and largest synthetic rooms: scenes 0 (bathroom, t = 0) and 1 (hall, t = 1) of ``split``.
+
+    Of ``candidates`` kept frames ``frame_step`` apart along each room's hand-held trajectory, the ``num_frames``
+    with the largest median GT depth are kept (views looking across the room rather than at a nearby wall), in
+    trajectory order. Returns {"bathroom" | "hall": {"images": (F, 3, H, W) float [0, 1], "depths": (F, 1, H, W)
+    metres, "frames": kept-frame indices, "size": (3,) room extents m, "scene": name}}.
+    """
+    if not 1 <= num_frames <= candidates:
+        raise ValueError(f"need 1 <= num_frames <= candidates; got {num_frames}, {candidates}")
+    n = (candidates - 1) * frame_step + 1
+    ds = SyntheticDataset(split, num_scenes=2, frames_per_scene=max(n, 2), height=height, width=width, seed=seed,
+                          frame_ids=(0,))
+    rooms = {}
+    for i, name in enumerate(ROOM_NAMES):
+        ks = list(range(0, n, frame_step))
+        frames = [ds.frame(i, k) for k in ks]
+        med = [np.median(d[d > 0]) for _, d in frames]
+        keep = sorted(np.argsort(med)[::-1][:num_frames].tolist())
+        ims = [torch.from_numpy(frames[j][0]).permute(2, 0, 1).float() / 255.0 for j in keep]
+        deps = [torch.from_numpy(frames[j][1])[None] for j in keep]
+        rooms[name] = {"images": torch.stack(ims), "depths": torch.stack(deps), "frames": [ks[j] for j in keep],
+                       "size": ds.scene(i).size.copy(), "scene": ds.scene_name(i)}
+    return rooms
+
+
+def _valid(depths) -> np.ndarray:
+    d = depths.numpy() if hasattr(depths, "numpy") else np.asarray(depths)
+    return d[d > 0].astype(np.float64)
+
+
+def room_stats(rooms: dict) -> dict:
+    """{room: {"min", "median", "p95", "max"}} of the valid GT depth over all its frames, metres."""
+    out = {}
+    for name, r in rooms.items():
+        d = _valid(r["depths"])
+        out[name] = {"min": float(d.min()), "median": float(np.median(d)), "p95": float(np.percentile(d, 95)),
+                     "max": float(d.max())}
+    return out
+
+
+def wasted_fraction(d_lo: float, d_hi: float, min_depth: float, max_depth: float, space: str = "sigma") -> float:
+    """Fraction of the fixed prior [min_depth, max_depth] that a room whose depths lie in [d_lo, d_hi] never uses.
+
+    ``space="sigma"``: measured along the network's output sigma in [0, 1] (Eq. 8 is non-linear, so this is what the
+    decoder spends its output range on); ``space="depth"``: along metres.
+    """
+    lo, hi = float(np.clip(d_lo, min_depth, max_depth)), float(np.clip(d_hi, min_depth, max_depth))
+    if space == "depth":
+        used = (hi - lo) / (max_depth - min_depth)
+    elif space == "sigma":
+        used = float(sigma_of_depth(lo, min_depth, max_depth) - sigma_of_depth(hi, min_depth, max_depth))
+    else:
+        raise ValueError(f"space must be 'sigma' or 'depth'; got {space!r}")
+    return 1.0 - used
+
+
+def draw_disp_to_depth(min_depth: float = 0.1, max_depth: float = 10.0, stats: dict | None = None,
+                       figsize=(11, 3.8)):
+    """Widget callback. Left: the curve sigma -> depth of Eq. 8 for [min_depth, max_depth] (log depth axis), with each
+    room's GT depth range (``room_stats``) as a band and the sigma interval it occupies. Right: the fraction of the
+    prior each room wastes, in sigma and in metres."""
+    import matplotlib.pyplot as plt
+    if not 0 < min_depth < max_depth:
+        raise ValueError(f"need 0 < min_depth < max_depth; got {min_depth}, {max_depth}")
+    sigma = torch.linspace(0, 1, 401)
+    depth = disp_to_depth(sigma, min_depth, max_depth)[1].numpy()
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=figsize, gridspec_kw={"width_ratios": [1.6, 1]})
+    ax.plot(sigma.numpy(), depth, "k", lw=2, label=f"d = 1/(a sigma + b), [{min_depth:.2g}, {max_depth:.3g}] m")
+    names = list(stats or {})
+    for name in names:
+        s = stats[name]
+        c = _COLORS.get(name, "tab:green")
+        ax.axhspan(s["min"], s["max"], xmin=0.97 - 0.03 * names.index(name), xmax=1.0 - 0.03 * names.index(name),
+                   color=c, alpha=0.8)
+        s_hi, s_lo = sigma_of_depth([s["min"], s["max"]], min_depth, max_depth)
+        ax.axvspan(np.clip(s_lo, 0, 1), np.clip(s_hi, 0, 1), color=c, alpha=0.25,
+                   label=f"{name}: {s['min']:.2f}-{s['max']:.2f} m")
+    ax.set_yscale("log")
+    ax.set_xlim(0, 1)
+    ax.set_xlabel("sigmoid output sigma")
+    ax.set_ylabel("depth (m, log)")
+    ax.set_title("Eq. 8: sigma = 1 -> min depth, sigma = 0 -> max depth")
+    ax.legend(fontsize=8, loc="upper right")
+    ax.grid(alpha=0.3, which="both")
+    if names:
+        x = np.arange(len(names))
+        ws = [100 * wasted_fraction(stats[n]["min"], stats[n]["max"], min_depth, max_depth, "sigma") for n in names]
+        wd = [100 * wasted_fraction(stats[n]["min"], stats[n]["max"], min_depth, max_depth, "depth") for n in names]
+        bx.bar(x - 0.2, ws, 0.4, label="of sigma in [0, 1]", color="0.3")
+        bx.bar(x + 0.2, wd, 0.4, label="of metres", color="0.7")
+        for xi, a, b in zip(x, ws, wd):
+            bx.text(xi - 0.2, a + 1, f"{a:.0f}%", ha="center", fontsize=8)
+            bx.text(xi + 0.2, b + 1, f"{b:.0f}%", ha="center", fontsize=8)
+        bx.set_xticks(x, names)
+        bx.set_ylim(0, 125)
+        bx.legend(fontsize=8, loc="upper center", ncol=2)
+    bx.set_ylabel("wasted part of the prior (%)")
+    bx.set_title("the fixed range a room never uses")
+    fig.tight_layout()
+    return fig
+
+
+def draw_room_histograms(rooms: dict, min_depth: float = 0.1, max_depth: float = 10.0, bins: int = 60,
+                         figsize=(11, 3.6)):
+    """Per room: one image, and the GT depth histograms of all rooms against the fixed range [min, max] (shaded)."""
+    import matplotlib.pyplot as plt
+    names = list(rooms)
+    fig, axes = plt.subplots(1, len(names) + 1, figsize=figsize,
+                             gridspec_kw={"width_ratios": [1] * len(names) + [1.6]})
+    for ax, name in zip(axes, names):
+        r = rooms[name]
+        ax.imshow(r["images"][0].permute(1, 2, 0).numpy())
+        L = r["size"]
+        ax.set_title(f"{name} ({L[0]:.1f} x {L[1]:.1f} x {L[2]:.1f} m)", fontsize=9)
+        ax.axis("off")
+    hx = axes[-1]
+    edges = np.geomspace(min(min_depth, 0.05), max(max_depth, 12.0) * 1.5, bins + 1)
+    hx.axvspan(min_depth, max_depth, color="0.85", label=f"fixed prior [{min_depth:g}, {max_depth:g}] m")
+    for name in names:
+        d = _valid(rooms[name]["depths"])
+        hx.hist(d, bins=edges, density=True, histtype="stepfilled", alpha=0.5, color=_COLORS.get(name),
+                label=f"{name}: median {np.median(d):.2f} m, max {d.max():.2f} m")
+    hx.set_xscale("log")
+    hx.set_xlabel("GT depth (m, log)")
+    hx.set_ylabel("density")
+    hx.legend(fontsize=8)
+    hx.set_title("GT depth per room vs the fixed prior", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def draw_multiscale(outputs: dict, image, figsize=(12, 2.6)):
+    """The image and the decoder's sigmoid outputs ("disp", s) at every scale, each at its own resolution and
+    stretched to its own min-max (the range is in the title)."""
+    import matplotlib.pyplot as plt
+    scales = sorted(k[1] for k in outputs if isinstance(k, tuple) and k[0] == "disp")
+    fig, axes = plt.subplots(1, len(scales) + 1, figsize=figsize)
+    axes[0].imshow(image.permute(1, 2, 0).numpy() if hasattr(image, "permute") else image)
+    axes[0].set_title(f"input {tuple(image.shape[-2:])}", fontsize=9)
+    for ax, s in zip(axes[1:], scales):
+        d = outputs[("disp", s)][0, 0].detach().numpy()
+        ax.imshow(d, cmap="magma", vmin=float(d.min()), vmax=max(float(d.max()), float(d.min()) + 1e-6))
+        ax.set_title(f"('disp', {s}) {d.shape}\nsigma {d.min():.3f}-{d.max():.3f}", fontsize=9)
+    for ax in axes:
+        ax.axis("off")
+    fig.tight_layout()
+    return fig
+
+
+@torch.no_grad()
+def predict_rooms(model, rooms: dict) -> dict:
+    """Run ``model.predict_depth`` on every frame of every room and evaluate it (``metrics.evaluate_depth`` with the
+    synthetic protocol's caps, ``evaluate.protocol_for("synthetic")``).
+
+    Returns {room: {"pred": (F, 1, H, W) metres, "abs_rel_raw" (no scaling), "abs_rel_median" (per-image median
+    scaling, the usual monocular protocol), "ratio" (mean median ratio GT / prediction)}}."""
+    proto = protocol_for("synthetic")
+    out = {}
+    for name, r in rooms.items():
+        pred = model.predict_depth(r["images"])
+        raw, med, ratios = [], [], []
+        for g, q in zip(r["depths"], pred):
+            raw.append(evaluate_depth(g, q, proto.min_depth, proto.max_depth, median_scaling=False)[0]["abs_rel"])
+            e, ratio = evaluate_depth(g, q, proto.min_depth, proto.max_depth, median_scaling=True)
+            med.append(e["abs_rel"]), ratios.append(ratio)
+        out[name] = {"pred": pred, "abs_rel_raw": float(np.mean(raw)), "abs_rel_median": float(np.mean(med)),
+                     "ratio": float(np.mean(ratios))}
+    return out
+
+
+def draw_prediction(rooms: dict, preds: dict, frame: int = 0, figsize=(12, 5.2)):
+    """Widget callback: per room (rows) image, predicted depth, GT depth (same metric colour scale per row) and the
+    predicted / GT depth histograms, for frame ``frame``."""
+    import matplotlib.pyplot as plt
+    names = list(rooms)
+    fig, axes = plt.subplots(len(names), 4, figsize=figsize, squeeze=False)
+    for row, name in zip(axes, names):
+        r, p = rooms[name], preds[name]
+        f = int(np.clip(frame, 0, len(r["images"]) - 1))
+        gt, pred = r["depths"][f, 0].numpy(), p["pred"][f, 0].numpy()
+        lo, hi = np.percentile(gt[gt > 0], [2, 98])
+        row[0].imshow(r["images"][f].permute(1, 2, 0).numpy())
+        row[0].set_title(f"{name}, frame {f}", fontsize=9)
+        row[1].imshow(colorize_depth(pred, lo, hi))
+        row[1].set_title(f"prediction {pred.min():.2f}-{pred.max():.2f} m", fontsize=9)
+        row[2].imshow(colorize_depth(gt, lo, hi))
+        row[2].set_title(f"GT {gt[gt > 0].min():.2f}-{gt.max():.2f} m", fontsize=9)
+        for ax in row[:3]:
+            ax.axis("off")
+        edges = np.geomspace(0.08, 14, 50)
+        row[3].hist(gt[gt > 0], bins=edges, alpha=0.5, label="GT", color=_COLORS.get(name))
+        row[3].hist(pred.ravel(), bins=edges, alpha=0.5, label="prediction", color="0.3")
+        row[3].set_xscale("log")
+        row[3].set_title(f"AbsRel raw {p['abs_rel_raw']:.2f} / median-scaled {p['abs_rel_median']:.2f}", fontsize=9)
+        row[3].legend(fontsize=7)
+    axes[-1, 3].set_xlabel("depth (m, log)")
+    fig.tight_layout()
+    return fig

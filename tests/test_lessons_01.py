@@ -1,0 +1,76 @@
+"""Notebook 01 presentation code (mi_lib.lessons.n01_indoor): every callback and figure function draws without error
+for typical and edge widget values, on a tiny synthetic world."""
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import torch  # noqa: E402
+
+from mi_lib.lessons import n01_indoor as n01  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def world():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield n01.IndoorWorld(num_scenes=2, frames_per_scene=4, height=64, width=96)
+    torch.set_num_threads(n)
+
+
+def _is_fig(fig, n_axes):
+    assert isinstance(fig, matplotlib.figure.Figure)
+    assert len(fig.axes) >= n_axes
+    plt.close(fig)
+
+
+@pytest.mark.parametrize("mode", ["handheld", "mav", "driving"])
+@pytest.mark.parametrize("scene,frame,fixed", [(0, 0, True), (1, 3, False), (5, -2, True)])  # last: clipped
+def test_draw_frame(world, mode, scene, frame, fixed):
+    _is_fig(world.draw_frame(scene, frame, mode, fixed), 3)
+
+
+@pytest.mark.parametrize("mode", ["handheld", "driving"])
+@pytest.mark.parametrize("scene,frame", [(0, 0), (1, 2), (1, 99)])
+def test_draw_pixel_motion(world, mode, scene, frame):
+    _is_fig(world.draw_pixel_motion(mode, scene, frame), 3)
+
+
+def test_bad_mode(world):
+    with pytest.raises(ValueError, match="mode"):
+        world.draw_frame(0, 0, "flying")
+    with pytest.raises(ValueError, match="mode"):
+        world.draw_pixel_motion("flying")
+
+
+def test_tables_and_stat_plots(world):
+    table = world.scene_table()
+    assert table.count("\n") == 2 and "train-001" in table
+    _is_fig(world.draw_floor_plans(scene=0), 2)
+    st = world.challenge_stats(width=96)
+    assert st is world.challenge_stats(width=96)  # kept
+    assert set(st["rotation"]) == set(st["parallax"]) == {"handheld", "mav", "driving"}
+    _is_fig(n01.plot_depth_ranges(st["depth"]), 2)
+    _is_fig(n01.plot_depth_ranges(st["depth"], scene_t=[1.0, 0.0]), 2)
+    _is_fig(n01.plot_rotation(st["rotation"]), 2)
+    _is_fig(n01.plot_rotation({"handheld": st["rotation"]["handheld"]}), 2)
+    _is_fig(n01.plot_motion(st["parallax"]), 2)
+
+
+def test_view_synthesis_teaser(world):
+    fig, (raw, warped) = n01.draw_view_synthesis(world.datasets["handheld"], index=0)
+    _is_fig(fig, 5)
+    assert np.isfinite(raw) and 0 <= warped < raw
+
+
+def test_figure_image_callback(world):
+    before = set(plt.get_fignums())
+    view = n01.FigureImage()
+    cb = view.callback(world.draw_frame)
+    assert cb.__name__ == "draw_frame"
+    assert cb(scene=0, frame=1, mode="mav", fixed_scale=False) is None
+    assert set(plt.get_fignums()) == before  # closed after rendering
+    assert bytes(view.widget.value[:8]) == b"\x89PNG\r\n\x1a\n"
+    cb(scene=1, frame=0, mode="driving", fixed_scale=True)  # redraw replaces the image
+    assert bytes(view.widget.value[:4]) == b"\x89PNG"

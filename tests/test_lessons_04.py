@@ -1,0 +1,96 @@
+"""Notebook 04 lessons (mi_lib.lessons.n04_baseline): every figure callback draws, at default and edge values."""
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import torch  # noqa: E402
+
+from mi_lib.config import resolve  # noqa: E402
+from mi_lib.geometry import disp_to_depth  # noqa: E402
+from mi_lib.lessons import n04_baseline as L  # noqa: E402
+from mi_lib.model import MonoIndoor  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def rooms():
+    return L.load_rooms(64, 96, num_frames=2, candidates=3)
+
+
+def _check(fig):
+    assert isinstance(fig, matplotlib.figure.Figure) and fig.axes
+    plt.close(fig)
+
+
+def test_shapes_and_params():
+    rows = L.network_shapes(16, 64, 96)
+    shapes = dict(rows)
+    for s in range(4):
+        assert shapes[f"('disp', {s}) (1/{2 ** s})"] == (1, 1, 64 // 2 ** s, 96 // 2 ** s)
+    assert shapes["econv5 (1/32)"] == (1, 128, 2, 3)
+    assert "econv1" in L.format_shapes(rows)
+    p = L.parameter_counts((16,))
+    assert p[16]["total"] == p[16]["encoder"] + p[16]["decoder"] > 0
+
+
+def test_sigma_of_depth_inverts_eq8():
+    sigma = torch.linspace(0, 1, 11)
+    depth = disp_to_depth(sigma, 0.1, 10.0)[1]
+    np.testing.assert_allclose(L.sigma_of_depth(depth.numpy(), 0.1, 10.0), sigma.numpy(), atol=1e-5)
+
+
+def test_wasted_fraction():
+    assert L.wasted_fraction(0.1, 10.0, 0.1, 10.0) == pytest.approx(0.0)
+    assert L.wasted_fraction(0.1, 10.0, 0.1, 10.0, "depth") == pytest.approx(0.0)
+    assert L.wasted_fraction(20, 30, 0.1, 10.0) == pytest.approx(1.0)  # entirely outside: clipped, nothing used
+    assert 0 < L.wasted_fraction(1.0, 2.0, 0.1, 10.0) < 1
+    with pytest.raises(ValueError):
+        L.wasted_fraction(1, 2, 0.1, 10, "log")
+
+
+def test_rooms_and_stats(rooms):
+    assert set(rooms) == set(L.ROOM_NAMES)
+    st = L.room_stats(rooms)
+    assert st["hall"]["max"] > 2.5 * st["bathroom"]["max"]
+    for r in rooms.values():
+        assert r["images"].shape == (2, 3, 64, 96) and r["depths"].shape == (2, 1, 64, 96)
+
+
+@pytest.mark.parametrize("lo,hi", [(0.1, 10.0), (0.01, 2.0), (0.5, 100.0), (0.99, 1.0)])
+def test_draw_disp_to_depth(rooms, lo, hi):
+    _check(L.draw_disp_to_depth(lo, hi, L.room_stats(rooms)))
+    _check(L.draw_disp_to_depth(lo, hi))
+
+
+def test_draw_disp_to_depth_rejects_bad_range():
+    with pytest.raises(ValueError):
+        L.draw_disp_to_depth(2.0, 1.0)
+
+
+def test_room_histograms_and_predictions(rooms):
+    _check(L.draw_room_histograms(rooms))
+    _check(L.draw_room_histograms(rooms, 0.5, 3.0))
+    torch.manual_seed(0)
+    model = MonoIndoor(resolve("monodepth2,tiny").model).eval()
+    out = model.depth_forward(rooms["hall"]["images"][:1])
+    _check(L.draw_multiscale(out, rooms["hall"]["images"][0]))
+    preds = L.predict_rooms(model, rooms)
+    for name, p in preds.items():
+        assert p["pred"].shape == rooms[name]["depths"].shape and np.isfinite(p["abs_rel_median"])
+    for frame in (0, 1, 99, -5):
+        _check(L.draw_prediction(rooms, preds, frame))
+
+
+def test_figure_widget_draws_into_image_and_redraws():
+    import ipywidgets as widgets
+    lo = widgets.FloatSlider(value=0.1, min=0.01, max=1.0)
+    hi = widgets.FloatSlider(value=10.0, min=2.0, max=100.0)
+    n = len(plt.get_fignums())
+    box = L.figure_widget(L.draw_disp_to_depth, {"min_depth": lo, "max_depth": hi}, stats=None)
+    image = box.children[-1]
+    assert isinstance(image, widgets.Image) and image.value[:8] == b"\x89PNG\r\n\x1a\n"
+    first = image.value
+    hi.value = 50.0
+    assert image.value != first
+    assert len(plt.get_fignums()) == n  # figures are closed after rendering
