@@ -25,12 +25,13 @@ ABLATION_ROWS = (("monodepth2", False, 0), ("df", True, 0), ("rp", False, 1), ("
 def evaluate_rows(models: dict, cfg, eval_samples: int = 64, progress: bool = False) -> dict:
     """{preset: model} -> {preset: mean errors} on the synthetic test split, plus "constant_depth"."""
     test = make_dataset(cfg, "test")
-    rows = {}
+    rows, const = {}, None
     for name, model in models.items():
         res = evaluate_depth_model(model, test, protocol_for(cfg.data.name), max_samples=eval_samples,
                                    progress=progress)
         rows[name] = res["model"]
-        rows.setdefault("constant_depth", res["constant_depth"])
+        const = res["constant_depth"]  # the same for every model (it depends only on the GT)
+    rows["constant_depth"] = const
     return rows
 
 

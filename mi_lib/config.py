@@ -48,6 +48,7 @@ class TrainConfig:
     lr: float = 1e-4
     lr_decay_epochs: tuple = (20,)  # lr x lr_decay after each listed epoch (1e-4 -> 1e-5 after 20 epochs)
     lr_decay: float = 0.1
+    pose_lr_mult: float = 1.0       # learning rate of the pose networks relative to ``lr`` (1 = the paper)
     batch_size: int = 12
     tau: float = 1e-3               # smoothness weight (Eq. 7)
     gamma: float = 0.05             # depth consistency weight (Eq. 7)

@@ -91,7 +91,10 @@ def train(cfg: Config, resume: bool = True, progress: bool = True, callback=None
     model = build_model(cfg).to(device)
     if tc.init_from:
         load_state_strict(model, load_checkpoint(tc.init_from)["model"], tc.init_from)
-    optimizer = torch.optim.Adam(model.parameters(), lr=tc.lr)
+    pose_params = list(model.pose_net.parameters())
+    ids = {id(q) for q in pose_params}
+    optimizer = torch.optim.Adam([{"params": [q for q in model.parameters() if id(q) not in ids], "lr": tc.lr},
+                                  {"params": pose_params, "lr": tc.lr * tc.pose_lr_mult}])
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda e: _lr_at(cfg, e) / tc.lr)
     epoch, step = 0, 0
     ckpt_path = out / "last.pt"
