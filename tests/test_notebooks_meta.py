@@ -55,7 +55,9 @@ def test_notebook_imports_and_execution_state(path):
     assert counts == list(range(1, len(code) + 1)), f"{path.name}: not stored from a clean run-all ({counts})"
     assert "image/svg+xml" not in path.read_text(), f"{path.name} stores SVG output"
     srcs = "\n".join("".join(c["source"]) for c in code)
-    assert "interactive_output" in srcs or "interact(" in srcs, f"{path.name} has no interactive widget"
+    views = [o for c in code for o in c.get("outputs", []) if "application/vnd.jupyter.widget-view+json" in
+             o.get("data", {})]
+    assert views, f"{path.name} displays no interactive widget"
     assert "assert " in srcs, f"{path.name} has no check cells"
 
 

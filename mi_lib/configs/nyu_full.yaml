@@ -1,5 +1,5 @@
 # MonoIndoor full model on NYUv2 (Sec. 4.2): 320x256, DF + 1 residual pose block, paper schedule.
 preset: full
-data: {name: nyu, root: data/nyu_prepared, height: 256, width: 320}
+data: {name: nyu, root: data/nyu, height: 256, width: 320}
 train: {epochs: 40, lr: 1.0e-4, lr_decay_epochs: [20], batch_size: 12, num_workers: 8, out_dir: runs/nyu_full,
         ckpt_every: 1000, val_every: 0, log_every: 50}

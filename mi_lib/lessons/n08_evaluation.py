@@ -1,0 +1,201 @@
+"""Figures and widget callbacks of notebook 08 (evaluation and ablation; MonoIndoor Sec. 4, Tables 2-3, appendix
+"Odometry Evaluation").
+
+* :func:`median_scaling_example`, :func:`draw_median_scaling` - why per-image median scaling (the monocular scale
+  ambiguity) and what it does to the errors.
+* :func:`predict_scaled`, :func:`draw_comparison` (:func:`comparison_widget`) - image / each model's median-scaled
+  depth / ground truth for one test sample.
+* :func:`depth_structure`, :func:`versus_constant` - honest summaries: how much a prediction varies within an image
+  (a collapsed, constant map scores like the constant-depth reference) and a worded comparison with that reference.
+* :func:`pose_sequences`, :func:`trajectories`, :func:`draw_trajectories` - frame-to-frame odometry of short synthetic
+  test sequences (frame ids (0, 1)), chained as :func:`mi_lib.evaluate.evaluate_poses` chains them, Sim(3)-aligned.
+
+Figures are created with pyplot and returned; nothing is shown or saved here.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from ..metrics import (compute_depth_errors, evaluate_depth, median_scale, relative_poses_to_trajectory,
+                       umeyama_alignment)
+from ..viz import colorize_depth, to_hwc
+from .n07_training import widget_callback
+
+__all__ = ["median_scaling_example", "draw_median_scaling", "predict_scaled", "draw_comparison", "comparison_widget",
+           "depth_structure", "versus_constant", "pose_sequences", "trajectories", "draw_trajectories",
+           "widget_callback"]
+
+
+# ------------------------------------------------------------------------------------------- median scaling
+def median_scaling_example(scale: float = 2.0, noise: float = 0.1, seed: int = 0, shape=(8, 10)) -> dict:
+    """A hand-made GT (a wall sloping from 1 m to 4 m, (H, W)) and a prediction ``scale * gt * exp(noise * n)``.
+
+    Returns {"gt", "pred" (H, W) arrays, "ratio" median(gt)/median(pred), "raw" errors of pred, "scaled" errors of
+    ratio * pred} (errors as :func:`mi_lib.metrics.compute_depth_errors`).
+    """
+    if not scale > 0:
+        raise ValueError(f"scale must be positive; got {scale}")
+    h, w = shape
+    gt = np.tile(np.linspace(1.0, 4.0, w), (h, 1)) + np.linspace(0, 0.5, h)[:, None]
+    n = np.random.default_rng(seed).standard_normal(gt.shape)
+    pred = scale * gt * np.exp(noise * n)
+    ratio = median_scale(gt, pred)
+    return {"gt": gt, "pred": pred, "ratio": ratio, "raw": compute_depth_errors(gt, pred),
+            "scaled": compute_depth_errors(gt, ratio * pred)}
+
+
+def draw_median_scaling(scale: float = 2.0, noise: float = 0.1, seed: int = 0, figsize=(9, 3.5)):
+    """Predicted vs GT depth before and after median scaling, AbsRel and d1 in the titles."""
+    import matplotlib.pyplot as plt
+    ex = median_scaling_example(scale, noise, seed)
+    gt, pred, r = ex["gt"].ravel(), ex["pred"].ravel(), ex["ratio"]
+    fig, axes = plt.subplots(1, 2, figsize=figsize)
+    hi = max(gt.max(), pred.max(), (r * pred).max()) * 1.05
+    for ax, p, key, name in ((axes[0], pred, "raw", "raw prediction"),
+                             (axes[1], r * pred, "scaled", f"median scaled (x{r:.3f})")):
+        ax.scatter(gt, p, s=8, alpha=0.7)
+        ax.plot([0, hi], [0, hi], color="0.5", ls="--", lw=1, label="pred = gt")
+        e = ex[key]
+        ax.set_title(f"{name}\nAbsRel {e['abs_rel']:.3f}, d1 {e['a1']:.2f}", fontsize=9)
+        ax.set_xlabel("ground truth (m)")
+        ax.set_ylabel("prediction (m)")
+        ax.set_xlim(0, hi), ax.set_ylim(0, hi)
+        ax.set_aspect("equal")
+        ax.legend(fontsize=8, loc="upper left")
+    fig.suptitle(f"global scale {scale:g}, log-noise {noise:g}", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+# ------------------------------------------------------------------------------------------- qualitative
+@torch.no_grad()
+def predict_scaled(model, sample: dict, protocol) -> tuple[np.ndarray, float, dict]:
+    """One sample's prediction at the GT resolution, median scaled under ``protocol`` (as evaluate_depth_model does).
+
+    Returns (pred (H, W) metres after scaling and clamping to the caps, ratio, errors dict).
+    """
+    img = sample[("color", 0, 0)][None]  # (1, 3, H, W)
+    gt = sample.get("depth_gt_full", sample["depth_gt"])[0]  # (H, W)
+    pred = model.eval().predict_depth(img)
+    pred = F.interpolate(pred, gt.shape, mode="bilinear", align_corners=False)[0, 0]
+    crop = None
+    if protocol.crop is not None:
+        from ..evaluate import _scaled_crop
+        crop = _scaled_crop(protocol.crop, gt.shape)
+    err, ratio = evaluate_depth(gt, pred, protocol.min_depth, protocol.max_depth, crop, protocol.median_scaling)
+    scaled = np.clip(pred.numpy() * ratio, protocol.min_depth, protocol.max_depth)
+    return scaled, ratio, err
+
+
+def draw_comparison(index: int, dataset, models: dict, protocol, figsize=None):
+    """Image / median-scaled depth of every model in ``models`` ({name: model}) / GT for ``dataset[index]``.
+
+    Depths share one colour range (the GT's 2-98th percentiles); each title gives that image's AbsRel.
+    """
+    import matplotlib.pyplot as plt
+    if not 0 <= int(index) < len(dataset):
+        raise ValueError(f"index must be in [0, {len(dataset)}); got {index}")
+    s = dataset[int(index)]
+    gt = to_hwc(s.get("depth_gt_full", s["depth_gt"]))
+    lo, hi = np.percentile(gt[gt > 0], [2, 98]) if (gt > 0).any() else (0.0, 1.0)
+    panels = [(np.clip(to_hwc(s[("color", 0, 0)]), 0, 1), "image")]
+    for name, model in models.items():
+        pred, _, err = predict_scaled(model, s, protocol)
+        panels.append((colorize_depth(pred, lo, hi), f"{name}\nAbsRel {err['abs_rel']:.3f}"))
+    panels.append((colorize_depth(gt, lo, hi), f"ground truth\n{lo:.1f}-{hi:.1f} m"))
+    fig, axes = plt.subplots(1, len(panels), figsize=figsize or (2.6 * len(panels), 2.6), squeeze=False)
+    for ax, (im, title) in zip(axes[0], panels):
+        ax.imshow(im)
+        ax.set_title(title, fontsize=9)
+        ax.axis("off")
+    scene = s.get("scene", "")
+    fig.suptitle(f"test sample {int(index)}" + (f" ({scene})" if scene else ""), fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def comparison_widget(dataset, models: dict, protocol):
+    """Callback ``f(index)`` over :func:`draw_comparison` for ``ipywidgets.interactive_output`` (displays the
+    figure, see :func:`mi_lib.lessons.n07_training.widget_callback`)."""
+    return widget_callback(draw_comparison, dataset=dataset, models=models, protocol=protocol)
+
+
+@torch.no_grad()
+def depth_structure(model, dataset, n: int = 16) -> tuple[float, float]:
+    """Mean over the first ``n`` samples of the per-image standard deviation of log depth, for the model's
+    prediction and for the GT (valid pixels). A constant prediction gives 0; median scaling does not change it."""
+    pred_s, gt_s = [], []
+    for i in range(min(int(n), len(dataset))):
+        s = dataset[i]
+        gt = s.get("depth_gt_full", s["depth_gt"])[0]
+        pred = model.eval().predict_depth(s[("color", 0, 0)][None])
+        pred = F.interpolate(pred, gt.shape, mode="bilinear", align_corners=False)[0, 0]
+        m = gt > 0
+        pred_s.append(float(pred[m].log().std()))
+        gt_s.append(float(gt[m].log().std()))
+    if not pred_s:
+        raise ValueError("depth_structure: empty dataset")
+    return float(np.mean(pred_s)), float(np.mean(gt_s))
+
+
+def versus_constant(abs_rel: float, constant_abs_rel: float, name: str = "model", tol: float = 0.01) -> str:
+    """One honest sentence comparing an AbsRel with the constant-depth reference's; differences within ``tol``
+    (relative) are called a tie, since the reference itself is exactly what a collapsed network predicts."""
+    rel = (abs_rel - constant_abs_rel) / constant_abs_rel
+    if abs(rel) <= tol:
+        return (f"{name}: AbsRel {abs_rel:.3f} vs constant depth {constant_abs_rel:.3f} - a tie (within "
+                f"{tol * 100:.0f} %): no usable depth structure beyond the global scale")
+    word = "better" if rel < 0 else "worse"
+    return f"{name}: AbsRel {abs_rel:.3f} vs constant depth {constant_abs_rel:.3f} - {abs(rel) * 100:.0f} % {word}"
+
+
+# ---------------------------------------------------------------------------------------------- odometry
+def pose_sequences(cfg, num_scenes: int = 2, frames: int = 12, split: str = "test") -> list:
+    """Short synthetic sequences for :func:`mi_lib.evaluate.evaluate_poses`: per scene, the list of consecutive
+    samples with frame ids (0, 1) (sample j's target is frame j), at the model's resolution and trajectory mode."""
+    from ..data.synthetic import SyntheticDataset
+    ds = SyntheticDataset(split=split, num_scenes=num_scenes, frames_per_scene=frames, height=cfg.data.height,
+                          width=cfg.data.width, mode=cfg.data.mode, frame_ids=(0, 1), seed=cfg.train.seed)
+    n = ds.targets_per_scene
+    return [[ds[i * n + j] for j in range(n)] for i in range(num_scenes)]
+
+
+@torch.no_grad()
+def trajectories(model, seq) -> tuple[np.ndarray, np.ndarray]:
+    """(gt, pred) camera-to-world trajectories (N+1, 4, 4) of one sequence, chained from the frame-to-frame
+    ``T_src_tgt`` = T_c(j+1)_cj (GT: ("T_gt", 1); prediction: the model's final composed pose, Eq. 15)."""
+    model = model.eval()
+    rel_gt, rel_pred = [], []
+    for s in seq:
+        img0, img1 = s[("color", 0, 0)][None], s[("color", 1, 0)][None]
+        depth = model.depth_forward(img0)[("depth", 0)]
+        out = model.pose_net(img0, img1, torch.tensor([True]), depth, s[("K", 0)][None], s[("inv_K", 0)][None])
+        rel_gt.append(s[("T_gt", 1)].double().numpy())
+        rel_pred.append(out["T"][0].double().numpy())
+    return relative_poses_to_trajectory(rel_gt), relative_poses_to_trajectory(rel_pred)
+
+
+def draw_trajectories(models: dict, seq, figsize=(5.5, 4.5)):
+    """Top view (x, z) of the GT camera path and each model's Sim(3)-aligned predicted path, ATE in the legend."""
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=figsize)
+    g = relative_poses_to_trajectory([s[("T_gt", 1)].double().numpy() for s in seq])[:, :3, 3]  # (N+1, 3)
+    ax.plot(g[:, 0], g[:, 2], marker="o", ms=3, color="k", label="ground truth")
+    ax.plot(g[0, 0], g[0, 2], "k*", ms=10)
+    for k, (name, model) in enumerate(models.items()):
+        _, pred = trajectories(model, seq)
+        p = pred[:, :3, 3]
+        R, t, sc = umeyama_alignment(p.T, g.T, with_scale=True)
+        a = (sc * (R @ p.T)).T + t
+        ate = float(np.sqrt(np.mean(np.sum((a - g) ** 2, axis=1))))
+        ax.plot(a[:, 0], a[:, 2], marker=".", color=f"C{k + 1}", label=f"{name} (ATE {ate * 100:.1f} cm)")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("z (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"{len(seq)} frame-to-frame steps, Sim(3)-aligned (top view)", fontsize=9)
+    fig.tight_layout()
+    return fig
