@@ -13,16 +13,6 @@ from mi_lib.config import resolve  # noqa: E402
 from mi_lib.lessons import n07_training as L  # noqa: E402
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """Tiny tensors: one thread avoids oversubscribing a shared 2-core machine (restored afterwards)."""
-    import torch
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def _drawn(fig):
     assert isinstance(fig, Figure) and fig.axes
     fig.canvas.draw()

@@ -19,16 +19,6 @@ from mi_lib.lessons import n08_evaluation as L  # noqa: E402
 OVER = {"data.height": 64, "data.width": 96}
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """Tiny tensors: one thread avoids oversubscribing a shared 2-core machine (restored afterwards)."""
-    import torch
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def _drawn(fig):
     assert isinstance(fig, Figure) and fig.axes
     fig.canvas.draw()

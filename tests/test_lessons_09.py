@@ -24,16 +24,6 @@ REAL = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
 TUM = os.path.join(REAL, "tum_fr1_xyz")
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """Tiny tensors: one thread avoids oversubscribing a shared 2-core machine (restored afterwards)."""
-    import torch
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def _drawn(fig):
     assert isinstance(fig, Figure) and fig.axes
     fig.canvas.draw()

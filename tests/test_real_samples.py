@@ -22,15 +22,6 @@ REAL = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.absp
                     "real")
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Full-resolution warps: one intra-op thread avoids OpenMP spinning on a shared 2-core machine."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def sample_dir(name):
     path = os.path.join(REAL, name)
     if not os.path.isdir(path):

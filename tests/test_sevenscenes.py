@@ -18,14 +18,6 @@ REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "7scen
 H, W = 64, 96
 
 
-@pytest.fixture(autouse=True)
-def _one_cpu_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 @pytest.fixture(scope="module")
 def written(tmp_path_factory):
     out = tmp_path_factory.mktemp("synth7")

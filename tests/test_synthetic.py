@@ -16,15 +16,6 @@ from mi_lib.geometry import warp, warp_depth
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture(autouse=True)
-def _one_cpu_thread():
-    """Small tensors: one intra-op thread is faster, and robust when the cores are shared."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def _warp_errors(ds):
     """Mean |warped - target| over valid non-occluded pixels, and mean |source - target|, over all items/sources.
 
