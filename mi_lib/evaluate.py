@@ -148,6 +148,7 @@ def main(argv=None) -> int:
             apply_overrides(cfg, {"data.name": a.data})
         if a.root:
             apply_overrides(cfg, {"data.root": a.root})
+        apply_overrides(cfg, {"data.color_aug": False, "data.flip": False})  # evaluate on the unaugmented frames
         ds = make_dataset(cfg, a.split)
         res = evaluate_depth_model(model, ds, protocol_for(cfg.data.name), max_samples=a.max_samples,
                                    keep_predictions=a.figures)
