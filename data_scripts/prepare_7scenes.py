@@ -23,29 +23,11 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from download import cli, download, extract  # noqa: E402
 
 from mi_lib.data.io import read_depth_png, read_matrix_txt, read_rgb, write_text  # noqa: E402
+from mi_lib.data.sevenscenes import split_sequences  # noqa: E402
 
 SCENES = ("chess", "fire", "heads", "office", "pumpkin", "redkitchen", "stairs")
 BASE_URL = "http://download.microsoft.com/download/2/8/5/28564B23-0828-408F-8631-23B1EFF1DAC8"
 _FRAME = re.compile(r"^frame-(\d{6})\.color\.png$")
-
-
-def read_split(path: str) -> list[str]:
-    """``TrainSplit.txt`` / ``TestSplit.txt`` -> ["seq-01", ...] (lines "sequence1"; blank lines ignored)."""
-    if not os.path.isfile(path):
-        raise FileNotFoundError(f"7-Scenes split file not found: {path} (expected the official scene layout)")
-    out = []
-    with open(path) as fh:
-        for n, line in enumerate(fh, 1):
-            line = line.strip()
-            if not line:
-                continue
-            m = re.fullmatch(r"sequence\s*(\d+)", line, flags=re.IGNORECASE)
-            if not m:
-                raise ValueError(f"{path}:{n}: expected 'sequenceN', got {line[:40]!r}")
-            out.append(f"seq-{int(m.group(1)):02d}")
-    if not out:
-        raise ValueError(f"{path}: no sequence listed")
-    return out
 
 
 def sequence_frames(seq_dir: str, check: bool = True) -> list[str]:
@@ -77,7 +59,7 @@ def prepare_scene(scene_dir: str, test_every: int = 30) -> tuple[int, list[str]]
     lists = {}
     for split, every in (("train", 1), ("test", test_every)):
         lines = []
-        for seq in read_split(os.path.join(scene_dir, f"{split.capitalize()}Split.txt")):
+        for seq in map(os.path.basename, split_sequences(scene_dir, split)):  # the official Train/TestSplit.txt
             ids = sequence_frames(os.path.join(scene_dir, seq))
             lines += [f"{seq} {i}\n" for i in ids if int(i) % every == 0]
         write_text(os.path.join(scene_dir, f"{split}_files.txt"), "".join(lines))

@@ -67,7 +67,7 @@ def split_sequences(scene_root, split: str) -> list[str]:
                 continue
             m = re.fullmatch(r"sequence(\d+)", line, flags=re.IGNORECASE)
             if m is None:
-                raise ValueError(f"{path}:{n}: expected a line like 'sequence1', got {line[:40]!r}")
+                raise ValueError(f"{path}:{n}: expected 'sequenceN' (e.g. 'sequence1'), got {line[:40]!r}")
             seq = os.path.join(os.fspath(scene_root), f"seq-{int(m.group(1)):02d}")
             require_dir(seq, f"sequence listed in {os.path.basename(path)}")
             out.append(seq)
