@@ -1,6 +1,6 @@
 """The ablation (Tables 2 and 3): monodepth2 / df / rp / full trained on the same budget and data, evaluated alike.
 
-``python -m mi_lib.ablation --steps 3000 --out runs/ablation`` trains each preset with ``mi_lib.train`` (resumable:
+``python -m mi_lib.ablation --out runs/ablation [--steps N]`` trains each preset with ``mi_lib.train`` (resumable:
 re-running continues unfinished rows), evaluates on the synthetic test split and prints a table shaped like the
 paper's, with the budget stated. ``--shipped`` evaluates the shipped checkpoints instead of training.
 """
@@ -47,15 +47,16 @@ def format_ablation(rows: dict, budget: str) -> str:
     return "\n".join(lines)
 
 
-def run_ablation(out_dir="runs/ablation", steps: int = 3000, width_preset: str = "tiny", config: str = "demo_synthetic",
+def run_ablation(out_dir="runs/ablation", steps: int = 0, width_preset: str = "tiny", config: str = "demo_synthetic",
                  presets=None, eval_samples: int = 64, progress: bool = True) -> dict:
+    """Train (resumably) and evaluate the rows; ``steps`` 0 = the config's own budget (``train.max_steps``)."""
     out = Path(out_dir)
     models, cfg = {}, None
     for preset, _, _ in ABLATION_ROWS:
         if presets and preset not in presets:
             continue
-        cfg = resolve(f"{preset},{width_preset}", config, {"train.out_dir": str(out / preset),
-                                                          "train.max_steps": steps})
+        over = {"train.out_dir": str(out / preset), **({"train.max_steps": steps} if steps else {})}
+        cfg = resolve(f"{preset},{width_preset}", config, over)
         models[preset] = train(cfg, resume=True, progress=progress)["model"].eval()
     rows = evaluate_rows(models, cfg, eval_samples, progress)
     write_json(rows, out / "ablation.json")
@@ -65,7 +66,8 @@ def run_ablation(out_dir="runs/ablation", steps: int = 3000, width_preset: str =
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m mi_lib.ablation", description=__doc__.splitlines()[0])
     p.add_argument("--out", default="runs/ablation")
-    p.add_argument("--steps", type=int, default=3000, help="optimiser steps per preset (the shared budget)")
+    p.add_argument("--steps", type=int, default=0,
+                   help="optimiser steps per preset, the shared budget (default: the config's train.max_steps)")
     p.add_argument("--config", default="demo_synthetic")
     p.add_argument("--presets", default="", help="comma list (default: all four rows)")
     p.add_argument("--shipped", action="store_true", help="evaluate the shipped checkpoints, no training")
@@ -81,7 +83,7 @@ def main(argv=None) -> int:
         else:
             rows = run_ablation(a.out, a.steps, config=a.config,
                                 presets=[s for s in a.presets.split(",") if s] or None, eval_samples=a.eval_samples)
-            budget = f"{a.steps} steps per preset, config {a.config}"
+            budget = f"{a.steps or resolve(None, a.config).train.max_steps} steps per preset, config {a.config}"
     except (ValueError, FileNotFoundError, CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

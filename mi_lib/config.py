@@ -38,6 +38,11 @@ class ModelConfig:
     # Residual pose (Sec. 3.3): number of residual PoseNet blocks k (0 = Monodepth2's single PoseNet)
     num_residual: int = 1
     residual_zero_init: bool = True  # residual heads start at the identity pose
+    # Training-recipe switches (off = the paper / Monodepth2 defaults; the CPU demo recipe turns them on)
+    pose_encoder: str = "resnet"    # resnet (Monodepth2's, the paper) | correlation (cost volume, CPU recipe)
+    pose_zero_init: bool = False    # the initial PoseNet starts at the identity pose (Monodepth2: random head init)
+    init_depth: float = 0.0         # > 0: the disparity convs' biases start at this depth, metres (0: PyTorch init)
+    v1_multiscale: bool = False     # Monodepth2's --v1_multiscale: the loss at scale s is computed at H/2^s x W/2^s
     pose_width: int = 0             # ResNet base width of the pose encoder (0: same as ``width``)
     oracle_pose: bool = False       # teaching/diagnostics: use the GT ("T_gt", f) instead of the pose network
 

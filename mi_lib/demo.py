@@ -32,10 +32,13 @@ def run_demo(out_dir="runs/demo", minutes: float = 6.0, from_scratch: bool = Fal
     out = Path(out_dir)
     over = {"train.out_dir": str(out / "train"), "train.max_minutes": minutes, "train.max_steps": 0}
     init = None
+    over["train.threads"] = 0  # the demo has the machine to itself: all cores (the recipe's runs share it)
     if not from_scratch:
         init = shipped_checkpoint(preset.split(",")[0])
+        base = resolve(preset, DEMO_CONFIG).train
         over["train.init_from"] = str(init)
-        over["train.lr"] = 5e-5  # continuing a trained model: the lower half of the paper's schedule range
+        over["train.lr"] = base.lr * base.lr_decay ** len(base.lr_decay_epochs)  # continue at the final rate
+        over["train.lr_decay_epochs"] = []
     cfg = resolve(preset, DEMO_CONFIG, over)
     if (out / "train").exists():
         shutil.rmtree(out / "train")  # the demo is a fresh run each time

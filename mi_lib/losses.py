@@ -258,6 +258,7 @@ def total(
     alpha: float = 0.85,
     min_reprojection: bool = True,
     automask: bool = True,
+    v1_multiscale: bool = False,
 ) -> dict[str, torch.Tensor]:
     """Overall objective L = L_A + tau L_s + gamma L_c (Eq. 7), Monodepth2 multi-scale semantics.
 
@@ -270,6 +271,11 @@ def total(
     ``outputs[("depth_src", f)]``, ``outputs[("T", f)]``, ``inputs[("K", 0)]``,
     ``inputs[("inv_K", 0)]``, averaged over valid pixels then over sources; 0 when
     gamma == 0 or any of those keys is absent.
+
+    ``v1_multiscale=True`` is Monodepth2's ``--v1_multiscale`` (Monodepth v1): at scale s the warped views
+    ``outputs[("color", f, s)]`` are (B, 3, H/2^s, W/2^s) and are compared with ``inputs[("color", 0, s)]``, the
+    identity errors use ``inputs[("color", f, s)]``. A pixel of error at scale 3 is 8 full-resolution pixels, so
+    the loss basin around the right depth and pose is 8x wider (used by the CPU recipe to bootstrap training).
 
     Half-precision tensors (e.g. from ``torch.autocast``) are upcast to float32 and autocast is
     disabled inside, so the loss is always computed in float32 or float64.
@@ -288,26 +294,33 @@ def total(
         raise ValueError("total: scales must be non-empty")
     target = _get(inputs, ("color", 0, 0), "inputs")  # (B, 3, H, W)
     with torch.autocast(target.device.type, enabled=False):
-        return _total(inputs, outputs, sources, scales, tau, gamma, alpha, min_reprojection, automask, target)
+        return _total(inputs, outputs, sources, scales, tau, gamma, alpha, min_reprojection, automask, target,
+                      v1_multiscale)
 
 
-def _total(inputs, outputs, sources, scales, tau, gamma, alpha, min_reprojection, automask, target):
+def _identity_errors(inputs, sources, s, target, alpha):
+    """(B, S, H_s, W_s) photometric errors of the un-warped sources at scale s against ``target``."""
+    return torch.cat([photometric_error(_get(inputs, ("color", f, s), "inputs"), target, alpha) for f in sources], 1)
+
+
+def _total(inputs, outputs, sources, scales, tau, gamma, alpha, min_reprojection, automask, target,
+           v1_multiscale=False):
     """Body of :func:`total` (autocast disabled)."""
-    identity = None
-    if automask:
-        identity = torch.cat(
-            [photometric_error(_get(inputs, ("color", f, 0), "inputs"), target, alpha) for f in sources], 1
-        )  # (B, S, H, W), the same at every scale (source_scale = 0)
+    identity = _identity_errors(inputs, sources, 0, target, alpha) if automask else None  # same at every scale
 
     out: dict[str, torch.Tensor] = {}
     photo_terms, smooth_terms = [], []
     automask_frac = None
     for s in scales:
+        tgt, idt = target, identity
+        if v1_multiscale and s:  # compare at this scale's resolution
+            tgt = _get(inputs, ("color", 0, s), "inputs")  # (B, 3, H_s, W_s)
+            idt = _identity_errors(inputs, sources, s, tgt, alpha) if automask else None
         reproj = torch.cat(
-            [photometric_error(_get(outputs, ("color", f, s), "outputs"), target, alpha) for f in sources], 1
+            [photometric_error(_get(outputs, ("color", f, s), "outputs"), tgt, alpha) for f in sources], 1
         )  # (B, S, H, W)
         per_pixel, mask = _min_reprojection(
-            reproj, identity, automask=automask, min_reprojection=min_reprojection
+            reproj, idt, automask=automask, min_reprojection=min_reprojection
         )
         photo = per_pixel.mean()
         disp, color = _get(outputs, ("disp", s), "outputs"), _get(inputs, ("color", 0, s), "inputs")

@@ -7,7 +7,14 @@ Depth. The Monodepth2 depth decoder's sigmoid output sigma (B, 1, H_s, W_s) is t
   S (B, 1) metres the global scale of the image from the scale network. S is therefore the depth of the far point
   (sigma = 0) and depth >= rel_min * S.
 Pose. ``ResidualPoseNet`` (Sec. 3.3) gives the final ``T_src_tgt`` per source; the synthesized views used by the
-loss warp the original source once with that pose (Eq. 2, 4), for each scale's depth upsampled to full size.
+loss warp the original source once with that pose (Eq. 2, 4), for each scale's depth upsampled to full size
+(Monodepth2), or, with ``v1_multiscale``, the source at scale s with the depth at scale s (Monodepth v1).
+
+Initialisation. With PyTorch's default init the sigmoid starts near 0.5, i.e. depth ~0.2 m (Monodepth2's range) or
+~0.02 S (factorized): far nearer than any indoor scene, so the first updates push every pixel far, and a large
+learning rate drives the sigmoid into saturation, where depth is constant and the gradient is gone (measured on the
+synthetic world, oracle poses, lr 1e-3: constant depth within 100 steps). ``init_depth`` sets the disparity convs'
+biases so that training starts at a plausible depth instead (see :meth:`MonoIndoor.init_depth_bias`).
 """
 from __future__ import annotations
 
@@ -52,7 +59,28 @@ class MonoIndoor(nn.Module):
                 kw.update(num_layers=18, width=cfg.width)
             self.scale_net = build_scale_net(cfg.scale_net, **kw)
         self.pose_net = ResidualPoseNet(cfg.num_layers, cfg.pose_width or cfg.width, cfg.num_residual, cfg.pretrained,
-                                        cfg.residual_zero_init)
+                                        cfg.residual_zero_init, cfg.pose_encoder, cfg.pose_zero_init)
+        if cfg.init_depth > 0:
+            self.init_depth_bias(cfg.init_depth)
+
+    def init_depth_bias(self, depth: float) -> float:
+        """Set every disparity conv's bias to logit(sigma0), where sigma0 is the sigmoid value giving ``depth`` metres.
+
+        Factorized: the scale head starts near the mean of its bins, S0 ~ d_max / 2, so sigma0 is the one of relative
+        depth ``depth / S0`` (clamped to [rel_min, 1]); otherwise the one of ``depth`` in [min_depth, max_depth].
+        Returns sigma0.
+        """
+        c = self.config
+        if self.scale_net is not None:
+            lo, hi, d = c.rel_min, 1.0, depth / (c.d_max / 2)
+        else:
+            lo, hi, d = c.min_depth, c.max_depth, depth
+        d = min(max(d, lo * 1.001), hi * 0.999)
+        sigma0 = (1 / d - 1 / hi) / (1 / lo - 1 / hi)
+        logit = float(torch.logit(torch.tensor(sigma0, dtype=torch.float64)))
+        for s in self.scales:
+            nn.init.constant_(self.depth_decoder.conv(("dispconv", s)).conv.bias, logit)
+        return sigma0
 
     # ----------------------------------------------------------------------------------------------- depth
     def _to_depth(self, disp: torch.Tensor, scale: torch.Tensor | None) -> torch.Tensor:
@@ -78,7 +106,7 @@ class MonoIndoor(nn.Module):
         H, W = images.shape[-2:]
         for s in self.scales:
             disp = out[("disp", s)]
-            if s:
+            if s and not self.config.v1_multiscale:  # v1: ("depth", s) stays at (H/2^s, W/2^s)
                 disp = F.interpolate(disp, (H, W), mode="bilinear", align_corners=False)
             out[("depth", s)] = self._to_depth(disp, scale)
         return out
@@ -119,7 +147,7 @@ class MonoIndoor(nn.Module):
         else:
             pose = self.pose_net(target.repeat(n, 1, 1, 1), src_aug, later,
                                  outputs[("depth", 0, 0)].repeat(n, 1, 1, 1), K, inv_K)
-        src = torch.cat([inputs[("color", f, 0)] for f in sources])
+        v1 = self.config.v1_multiscale
         for j, f in enumerate(sources):
             sl = slice(B * j, B * (j + 1))
             outputs[("T", f)] = pose["T"][sl]
@@ -128,7 +156,10 @@ class MonoIndoor(nn.Module):
                 outputs[("T_res", f, i)] = A[sl]
                 outputs[("color_stage", f, i)] = V[sl]
         for s in self.scales:
-            warped, _ = warp(src, outputs[("depth", 0, s)].repeat(n, 1, 1, 1), pose["T"], K, inv_K)
+            ks = s if v1 else 0  # v1: the source, depth and intrinsics of scale s
+            src = torch.cat([inputs[("color", f, ks)] for f in sources])  # (B * n, 3, H_s, W_s)
+            K_s, inv_K_s = (inputs[("K", ks)].repeat(n, 1, 1), inputs[("inv_K", ks)].repeat(n, 1, 1)) if ks else (K, inv_K)
+            warped, _ = warp(src, outputs[("depth", 0, s)].repeat(n, 1, 1, 1), pose["T"], K_s, inv_K_s)
             for j, f in enumerate(sources):
                 outputs[("color", f, s)] = warped[B * j:B * (j + 1)]
         return outputs

@@ -20,6 +20,13 @@ what ``warp`` needs (the paper's ``T_{t->t'} = T^{-1}_{t'->t}``). Compose right 
 The intermediate views are warps of warps, as the paper writes them (they are the residual nets' inputs and the
 "intermediate synthesized views" figure); the training loss warps the *original* source once with the final
 composed pose.
+
+Gradients. A view ``V_i`` is an *input* of residual net i: it is synthesized from the detached depth and poses, so
+no gradient flows from a residual net's input back into the depth network or the earlier pose nets. They are all
+trained by the loss on the final composed pose (the poses through Eq. 15, the depth through the final warp).
+Without this, the residual nets' inputs became a second path into the depth: on the synthetic world the ``rp`` row's
+depth network died within 60 steps (constant 0.12 m) and the ``full`` row's disparity turned rough (smoothness term
+0.14 against 0.004 for ``df``).
 """
 from __future__ import annotations
 
@@ -27,7 +34,7 @@ import torch
 from torch import nn
 
 from .geometry import pose_vec_to_mat, warp
-from .networks import PoseDecoder, ResnetEncoder
+from .networks import CorrelationPoseEncoder, PoseDecoder, ResnetEncoder
 
 __all__ = ["ResidualPoseNet", "compose_residual"]
 
@@ -47,14 +54,24 @@ class ResidualPoseNet(nn.Module):
         num_layers, width, pretrained: the shared two-image ResNet pose encoder.
         num_residual: k, the number of residual blocks (0 = Monodepth2's single PoseNet).
         zero_init_residual: residual heads start at the identity pose (the initial estimate is kept at first).
+        encoder: "resnet" (Monodepth2's two-image ResNet, the paper) or "correlation" (a cost-volume encoder,
+            :class:`mi_lib.networks.CorrelationPoseEncoder`, for the CPU recipe; same interface).
+        zero_init_initial: the initial PoseNet's head starts at the identity pose too (Monodepth2: random init).
     """
 
     def __init__(self, num_layers: int = 18, width: int = 64, num_residual: int = 1, pretrained: bool = False,
-                 zero_init_residual: bool = True):
+                 zero_init_residual: bool = True, encoder: str = "resnet", zero_init_initial: bool = False):
         super().__init__()
-        self.encoder = ResnetEncoder(num_layers, pretrained=pretrained, num_input_images=2, width=width)
+        if encoder == "resnet":
+            self.encoder = ResnetEncoder(num_layers, pretrained=pretrained, num_input_images=2, width=width)
+        elif encoder == "correlation":
+            if pretrained:
+                raise ValueError("pretrained weights exist only for the resnet pose encoder, not 'correlation'")
+            self.encoder = CorrelationPoseEncoder(width)
+        else:
+            raise ValueError(f"unknown pose encoder {encoder!r}; expected 'resnet' or 'correlation'")
         hidden = max(16, 256 * width // 64)
-        self.decoder = PoseDecoder(self.encoder.num_ch_enc, 1, 1, hidden=hidden)
+        self.decoder = PoseDecoder(self.encoder.num_ch_enc, 1, 1, zero_init=zero_init_initial, hidden=hidden)
         self.residual_decoders = nn.ModuleList(
             PoseDecoder(self.encoder.num_ch_enc, 1, 1, zero_init=zero_init_residual, hidden=hidden)
             for _ in range(num_residual))
@@ -100,7 +117,8 @@ class ResidualPoseNet(nn.Module):
             raise ValueError("residual pose estimation needs the target depth (B, 1, H, W)")
         view, A = source, A0
         for i in range(self.num_residual):
-            view, _ = warp(view, depth, A, K, inv_K)  # V_{i+1} = V_i<proj(D_t, A_i)> (Eq. 13-14), V_0 = I_src
+            # V_{i+1} = V_i<proj(D_t, A_i)> (Eq. 13-14), V_0 = I_src; an input: no gradient into D_t or A_i
+            view, _ = warp(view, depth.detach(), A.detach(), K, inv_K)
             out["views"].append(view)
             A = self.residual(i, target, view)
             out["T_res"].append(A)

@@ -117,7 +117,8 @@ def train(cfg: Config, resume: bool = True, progress: bool = True, callback=None
     log = MetricsLog(out / "log.csv") if is_main else None
     scaler = torch.amp.GradScaler("cuda", enabled=tc.amp and device.type == "cuda")
     weights = dict(frame_ids=cfg.model.frame_ids, scales=cfg.model.scales, tau=tc.tau, gamma=tc.gamma,
-                   alpha=tc.alpha, min_reprojection=tc.min_reprojection, automask=tc.automask)
+                   alpha=tc.alpha, min_reprojection=tc.min_reprojection, automask=tc.automask,
+                   v1_multiscale=cfg.model.v1_multiscale)
     t_start, stopped = time.time(), "done"
     bar = tqdm(total=total, initial=step, desc=f"train {cfg.preset}", disable=not (progress and is_main),
                dynamic_ncols=True)

@@ -94,3 +94,37 @@ def test_real_tum_warp():
     r = L.gt_warp(L.tum_pair(seq, 0, 3, 256, 320))
     assert r["warp"] < r["identity"]
     _drawn(L.draw_gt_warp(seq, 15, 5, 256, 320))
+
+
+def _clip_run(root, tmp_path, frame_ids):
+    from mi_lib.train import train
+    cfg = L.clip_config(root, tmp_path / "run", 2, **{"train.threads": 1, "train.batch_size": 1,
+                                                       "model.frame_ids": frame_ids})
+    assert cfg.data.name == "tum" and cfg.data.root == str(root) and cfg.train.max_steps == 2
+    assert cfg.model.v1_multiscale and cfg.model.pose_encoder == "correlation" and cfg.model.init_depth > 0
+    run = train(cfg, resume=False, progress=False)
+    assert run["step"] == 2 and (tmp_path / "run" / "last.pt").is_file()
+    res = L.evaluate_clip(run["model"], cfg)
+    assert cfg.data.color_aug and cfg.data.flip  # the caller's config is left as it was
+    assert all(np.isfinite(v) for v in res["model"].values())
+    return run, res
+
+
+def test_clip_training_on_a_tum_fixture(tmp_path):
+    from test_real_formats import make_tum
+    make_tum(tmp_path / "clip")
+    _, res = _clip_run(tmp_path / "clip", tmp_path, [0, -1, 1])
+    assert res["n"] == 1  # 3 associated frames, sources one away: one target
+    assert res["constant_depth"]["abs_rel"] == pytest.approx(0.0, abs=1e-6)  # the fixture's GT is flat (1 m)
+
+
+@pytest.mark.skipif(not os.path.isdir(TUM), reason="shared/data/real/tum_fr1_xyz not present")
+def test_clip_training_on_the_real_sample(tmp_path, capsys):
+    from mi_lib.data import tum
+    run, res = _clip_run(TUM, tmp_path, [0, -2, 2])
+    seq = tum.load_sequence(TUM)
+    assert res["n"] == len(seq) - 4
+    _drawn(L.draw_clip_frame(run["model"], seq, 3, 96, 128))
+    f = L.clip_frame_widget(run["model"], seq, 96, 128)
+    assert f(index=0) is None and f(index=1) is None
+    assert capsys.readouterr().out.count("Figure") == 1

@@ -95,3 +95,20 @@ def test_zero_initialised_residual_starts_at_identity_and_learns():
     grads = [p.grad for p in net.residual_decoders[0].parameters() if p.grad is not None]
     assert grads and any(gr.abs().sum() > 0 for gr in grads)
     assert math.isclose(net.num_residual, 2)
+
+
+def test_virtual_views_are_inputs_no_gradient_into_depth_or_earlier_poses():
+    torch.manual_seed(0)
+    net = ResidualPoseNet(width=16, num_residual=1, zero_init_residual=False)
+    tgt, src = torch.rand(2, 3, 64, 96), torch.rand(2, 3, 64, 96)
+    K = torch.tensor([[[60.0, 0, 47.5, 0], [0, 60.0, 31.5, 0], [0, 0, 1, 0], [0, 0, 0, 1]]]).repeat(2, 1, 1)
+    depth = torch.full((2, 1, 64, 96), 2.0, requires_grad=True)
+    out = net(tgt, src, torch.tensor([True, True]), depth, K, torch.linalg.inv(K))
+    assert not out["views"][0].requires_grad  # V_1 is synthesized from detached depth and pose
+    out["T_res"][0].sum().backward()
+    assert depth.grad is None  # the residual net's output does not reach the depth ...
+    assert all(p.grad is None for p in net.decoder.parameters())  # ... nor the initial pose head
+    out = net(tgt, src, torch.tensor([True, True]), depth, K, torch.linalg.inv(K))
+    out["T"].sum().backward()  # the composed pose trains both heads
+    assert all(p.grad is not None for p in net.decoder.parameters())
+    assert all(p.grad is not None for p in net.residual_decoders[0].parameters())

@@ -7,9 +7,12 @@
   another with the sensor's depth and the motion-capture pose (Eq. 2, 4) and compare photometric errors (Eq. 3).
 * :func:`real_depth_eval`, :func:`draw_real_prediction` - a trained model on one real frame, median scaled against
   the GT, next to the constant-depth reference.
+* :func:`clip_config`, :func:`evaluate_clip` - self-supervised training on a real clip (``configs/real_clip.yaml``)
+  and its evaluation against the clip's GT depth.
 """
 from __future__ import annotations
 
+import copy
 import os
 
 import numpy as np
@@ -20,12 +23,12 @@ from ..data.common import make_sample
 from ..geometry import warp
 from ..losses import photometric_error
 from ..metrics import evaluate_depth
-from .n07_training import widget_callback
+from .n07_training import LiveLossCurve, widget_callback
 from .n08_evaluation import versus_constant
 
 __all__ = ["protocol_table", "experiment_table", "seven_scenes_table", "real_sources", "tum_pair", "gt_warp",
            "draw_gt_warp", "gt_warp_widget", "real_depth_eval", "draw_real_prediction", "versus_constant",
-           "REAL_SOURCES"]
+           "clip_config", "evaluate_clip", "draw_clip_frame", "clip_frame_widget", "LiveLossCurve", "REAL_SOURCES"]
 
 #: sample folders of real frames shipped beside the project (shared/data/real), with what they hold
 REAL_SOURCES = {"tum_fr1_xyz": "TUM RGB-D freiburg1_xyz, 16 frames, Kinect depth + mocap poses",
@@ -189,3 +192,40 @@ def draw_real_prediction(result: dict, depth: np.ndarray, name: str = "full", fi
     titles = ["real frame", f"{name} (x{result['ratio']:.2f}), AbsRel {e['abs_rel']:.3f}",
               f"GT (constant: AbsRel {c['abs_rel']:.3f})", "|pred - gt| / gt"]
     return depth_panel(result["image"], result["pred"], depth, titles=titles, figsize=figsize)
+
+
+# ------------------------------------------------------------------------------------------ training on a clip
+def clip_config(root, out_dir, steps: int, data: str = "tum", **overrides):
+    """``configs/real_clip.yaml`` pointed at ``root`` (a TUM / 7-Scenes / folder clip), ``steps`` optimiser steps,
+    written to ``out_dir``; ``overrides`` as dotted keys (``{"train.lr": 1e-4}``)."""
+    from ..config import resolve
+    over = {"data.name": data, "data.root": str(root), "train.out_dir": str(out_dir), "train.max_steps": int(steps),
+            "train.max_minutes": 0, **overrides}
+    return resolve(None, "real_clip", [f"{k}={v}" for k, v in over.items()])
+
+
+def evaluate_clip(model, cfg) -> dict:
+    """Depth errors of ``model`` on every target frame of the clip of ``cfg`` (unaugmented) against its GT depth,
+    median scaled, with the dataset's protocol; and of the constant-depth reference. Returns
+    ``mi_lib.evaluate.evaluate_depth_model``'s dict ("model", "constant_depth", "n", ...)."""
+    from ..config import apply_overrides
+    from ..data.loader import make_dataset
+    from ..evaluate import evaluate_depth_model, protocol_for
+    cfg = apply_overrides(copy.deepcopy(cfg), {"data.color_aug": False, "data.flip": False})
+    ds = make_dataset(cfg, "train")
+    return evaluate_depth_model(model.eval(), ds, protocol_for(cfg.data.name), progress=False)
+
+
+def draw_clip_frame(model, seq, index: int = 0, height: int = 96, width: int = 128, min_depth: float = 0.1,
+                    max_depth: float = 10.0, name: str = "full (clip)", figsize=(12, 3)):
+    """Frame ``index`` of a real clip ``seq`` (``mi_lib.data.tum.load_sequence``) through ``model``: image / median
+    scaled prediction / GT / error (:func:`real_depth_eval`, :func:`draw_real_prediction`)."""
+    from ..data.io import read_rgb
+    depth = seq.depth_reader(seq.depth[index])
+    res = real_depth_eval(model, read_rgb(seq.rgb[index]), depth, seq.K, height, width, min_depth, max_depth)
+    return draw_real_prediction(res, depth, name, figsize)
+
+
+def clip_frame_widget(model, seq, height: int = 96, width: int = 128, **kw):
+    """Callback ``f(index)`` over :func:`draw_clip_frame` for ``ipywidgets.interactive_output``."""
+    return widget_callback(draw_clip_frame, model, seq, height=height, width=width, **kw)
