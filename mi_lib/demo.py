@@ -28,7 +28,7 @@ DEMO_CONFIG = "demo_synthetic"  # mi_lib/configs/demo_synthetic.yaml (the same r
 
 
 def run_demo(out_dir="runs/demo", minutes: float = 6.0, from_scratch: bool = False, preset: str = "full,tiny",
-             eval_samples: int = 64, progress: bool = True) -> dict:
+             eval_samples: int = 0, progress: bool = True) -> dict:
     out = Path(out_dir)
     over = {"train.out_dir": str(out / "train"), "train.max_minutes": minutes, "train.max_steps": 0}
     init = None

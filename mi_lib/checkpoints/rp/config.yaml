@@ -23,21 +23,26 @@ model:
   scale_dropout: 0.5
   num_residual: 1
   residual_zero_init: true
+  pose_encoder: correlation
+  pose_zero_init: false
+  init_depth: 2.5
+  v1_multiscale: true
   pose_width: 0
   oracle_pose: false
 train:
-  epochs: 7
-  lr: 0.0001
+  epochs: 14
+  lr: 0.001
   lr_decay_epochs:
-  - 4
+  - 10
   lr_decay: 0.1
+  pose_lr_mult: 1.0
   batch_size: 4
   tau: 0.001
   gamma: 0.05
   alpha: 0.85
   min_reprojection: true
   automask: true
-  max_steps: 2000
+  max_steps: 4000
   max_minutes: 0.0
   seed: 0
   device: auto
@@ -46,8 +51,8 @@ train:
   log_every: 25
   val_every: 500
   ckpt_every: 250
-  keep_every: 500
-  out_dir: runs/ckpt/rp
+  keep_every: 1000
+  out_dir: runs/ckpt3/rp
   init_from: ''
   threads: 1
 data:
@@ -62,5 +67,6 @@ data:
   frames_per_scene: 40
   val_scenes: 4
   cache: true
-  extra: {}
+  extra:
+    stride: 1
 preset: rp,tiny
