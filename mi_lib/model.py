@@ -158,7 +158,9 @@ class MonoIndoor(nn.Module):
         for s in self.scales:
             ks = s if v1 else 0  # v1: the source, depth and intrinsics of scale s
             src = torch.cat([inputs[("color", f, ks)] for f in sources])  # (B * n, 3, H_s, W_s)
-            K_s, inv_K_s = (inputs[("K", ks)].repeat(n, 1, 1), inputs[("inv_K", ks)].repeat(n, 1, 1)) if ks else (K, inv_K)
+            K_s, inv_K_s = K, inv_K
+            if ks:
+                K_s, inv_K_s = inputs[("K", ks)].repeat(n, 1, 1), inputs[("inv_K", ks)].repeat(n, 1, 1)
             warped, _ = warp(src, outputs[("depth", 0, s)].repeat(n, 1, 1, 1), pose["T"], K_s, inv_K_s)
             for j, f in enumerate(sources):
                 outputs[("color", f, s)] = warped[B * j:B * (j + 1)]
