@@ -20,7 +20,7 @@ import torch
 import torch.nn.functional as F
 
 __all__ = [
-    "disp_to_depth", "axis_angle_to_matrix", "matrix_to_axis_angle", "pose_vec_to_mat", "make_T", "invert_pose",
+    "disp_to_depth", "depth_to_disp", "axis_angle_to_matrix", "matrix_to_axis_angle", "pose_vec_to_mat", "make_T", "invert_pose",
     "to_4x4", "scale_intrinsics", "intrinsics_pyramid", "pixel_grid", "backproject", "project", "warp", "warp_depth",
     "rotation_angle_deg",
 ]
@@ -39,6 +39,15 @@ def disp_to_depth(disp: torch.Tensor, min_depth: float, max_depth: float):
     min_disp, max_disp = 1.0 / max_depth, 1.0 / min_depth
     scaled_disp = min_disp + (max_disp - min_disp) * disp
     return scaled_disp, 1.0 / scaled_disp
+
+
+def depth_to_disp(depth, min_depth: float, max_depth: float):
+    """Inverse of :func:`disp_to_depth` (Eq. 8): the sigmoid value giving ``depth`` metres in [min_depth, max_depth].
+
+    ``sigma = (1/d - 1/max) / (1/min - 1/max)``; works on tensors, arrays and floats alike (same shape out);
+    depths outside the range give values outside [0, 1].
+    """
+    return (1.0 / depth - 1.0 / max_depth) / (1.0 / min_depth - 1.0 / max_depth)
 
 
 def _skew(v: torch.Tensor) -> torch.Tensor:

@@ -23,7 +23,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .config import ModelConfig
-from .geometry import disp_to_depth, warp
+from .geometry import depth_to_disp, disp_to_depth, warp
 from .networks import DepthDecoder, ResnetEncoder, build_scale_net, decoder_channels
 from .residual_pose import ResidualPoseNet
 
@@ -76,7 +76,7 @@ class MonoIndoor(nn.Module):
         else:
             lo, hi, d = c.min_depth, c.max_depth, depth
         d = min(max(d, lo * 1.001), hi * 0.999)
-        sigma0 = (1 / d - 1 / hi) / (1 / lo - 1 / hi)
+        sigma0 = depth_to_disp(d, lo, hi)
         logit = float(torch.logit(torch.tensor(sigma0, dtype=torch.float64)))
         for s in self.scales:
             nn.init.constant_(self.depth_decoder.conv(("dispconv", s)).conv.bias, logit)

@@ -154,3 +154,10 @@ def test_follows_dtype():
     out, valid = g.warp(torch.rand(1, 3, 32, 48, dtype=torch.float64), torch.ones(1, 1, 32, 48, dtype=torch.float64),
                         torch.eye(4, dtype=torch.float64)[None], K, inv_K)
     assert out.dtype == torch.float64 and valid.dtype == torch.float64
+
+
+def test_depth_to_disp_inverts_disp_to_depth():
+    sigma = torch.linspace(0, 1, 11, dtype=torch.float64)
+    depth = g.disp_to_depth(sigma, 0.1, 10.0)[1]
+    torch.testing.assert_close(g.depth_to_disp(depth, 0.1, 10.0), sigma)
+    assert g.depth_to_disp(0.1, 0.1, 10.0) == pytest.approx(1.0) and g.depth_to_disp(10.0, 0.1, 10.0) == 0.0

@@ -20,7 +20,7 @@ import torch
 
 from ..data.synthetic import SyntheticDataset
 from ..evaluate import protocol_for
-from ..geometry import disp_to_depth
+from ..geometry import depth_to_disp, disp_to_depth
 from ..metrics import evaluate_depth
 from ..networks import DepthDecoder, ResnetEncoder, decoder_channels
 from ..viz import colorize_depth
@@ -114,8 +114,7 @@ def parameter_counts(widths=(64, 16), num_layers: int = 18) -> dict:
 def sigma_of_depth(depth, min_depth: float, max_depth: float):
     """Inverse of Eq. 8: the sigmoid value sigma giving ``depth`` under a fixed [min, max] range (array in, array
     out). sigma = (1/d - 1/max) / (1/min - 1/max); depths outside the range give sigma outside [0, 1]."""
-    d = np.asarray(depth, dtype=np.float64)
-    return (1.0 / d - 1.0 / max_depth) / (1.0 / min_depth - 1.0 / max_depth)
+    return depth_to_disp(np.asarray(depth, dtype=np.float64), min_depth, max_depth)
 
 
 def load_rooms(height: int = 96, width: int = 128, num_frames: int = 4, split: str = "test", seed: int = 0,
