@@ -41,6 +41,8 @@ class ModelConfig:
     # Training-recipe switches (off = the paper / Monodepth2 defaults; the CPU demo recipe turns them on)
     pose_encoder: str = "resnet"    # resnet (Monodepth2's, the paper) | correlation (cost volume, CPU recipe)
     pose_zero_init: bool = False    # the initial PoseNet starts at the identity pose (Monodepth2: random head init)
+    pose_rot_scale: float = 0.01    # pose heads' axis-angle output factor, radians (Monodepth2: 0.01)
+    pose_trans_scale: float = 0.01  # pose heads' translation output factor (Monodepth2: 0.01)
     init_depth: float = 0.0         # > 0: the disparity convs' biases start at this depth, metres (0: PyTorch init)
     v1_multiscale: bool = False     # Monodepth2's --v1_multiscale: the loss at scale s is computed at H/2^s x W/2^s
     pose_width: int = 0             # ResNet base width of the pose encoder (0: same as ``width``)
@@ -54,6 +56,7 @@ class TrainConfig:
     lr_decay_epochs: tuple = (20,)  # lr x lr_decay after each listed epoch (1e-4 -> 1e-5 after 20 epochs)
     lr_decay: float = 0.1
     pose_lr_mult: float = 1.0       # learning rate of the pose networks relative to ``lr`` (1 = the paper)
+    warmup_steps: int = 0           # linear lr warm-up over the first N optimiser steps (0 = none, the paper)
     batch_size: int = 12
     tau: float = 1e-3               # smoothness weight (Eq. 7)
     gamma: float = 0.05             # depth consistency weight (Eq. 7)
@@ -88,6 +91,7 @@ class DataConfig:
     num_scenes: int = 24
     frames_per_scene: int = 40
     val_scenes: int = 4
+    val_frames_per_scene: int = 0   # frames per val/test scene (0: frames_per_scene); keeps the test split fixed
     cache: bool = True
     extra: dict = field(default_factory=dict)  # loader-specific keyword arguments
 

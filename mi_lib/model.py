@@ -59,7 +59,8 @@ class MonoIndoor(nn.Module):
                 kw.update(num_layers=18, width=cfg.width)
             self.scale_net = build_scale_net(cfg.scale_net, **kw)
         self.pose_net = ResidualPoseNet(cfg.num_layers, cfg.pose_width or cfg.width, cfg.num_residual, cfg.pretrained,
-                                        cfg.residual_zero_init, cfg.pose_encoder, cfg.pose_zero_init)
+                                        cfg.residual_zero_init, cfg.pose_encoder, cfg.pose_zero_init,
+                                        cfg.pose_rot_scale, cfg.pose_trans_scale)
         if cfg.init_depth > 0:
             self.init_depth_bias(cfg.init_depth)
 

@@ -57,10 +57,12 @@ class ResidualPoseNet(nn.Module):
         encoder: "resnet" (Monodepth2's two-image ResNet, the paper) or "correlation" (a cost-volume encoder,
             :class:`mi_lib.networks.CorrelationPoseEncoder`, for the CPU recipe; same interface).
         zero_init_initial: the initial PoseNet's head starts at the identity pose too (Monodepth2: random init).
+        rot_scale, trans_scale: the heads' output factors (:class:`PoseDecoder`; 0.01 each in Monodepth2).
     """
 
     def __init__(self, num_layers: int = 18, width: int = 64, num_residual: int = 1, pretrained: bool = False,
-                 zero_init_residual: bool = True, encoder: str = "resnet", zero_init_initial: bool = False):
+                 zero_init_residual: bool = True, encoder: str = "resnet", zero_init_initial: bool = False,
+                 rot_scale: float = 0.01, trans_scale: float = 0.01):
         super().__init__()
         if encoder == "resnet":
             self.encoder = ResnetEncoder(num_layers, pretrained=pretrained, num_input_images=2, width=width)
@@ -71,9 +73,10 @@ class ResidualPoseNet(nn.Module):
         else:
             raise ValueError(f"unknown pose encoder {encoder!r}; expected 'resnet' or 'correlation'")
         hidden = max(16, 256 * width // 64)
-        self.decoder = PoseDecoder(self.encoder.num_ch_enc, 1, 1, zero_init=zero_init_initial, hidden=hidden)
+        head = dict(hidden=hidden, rot_scale=rot_scale, trans_scale=trans_scale)
+        self.decoder = PoseDecoder(self.encoder.num_ch_enc, 1, 1, zero_init=zero_init_initial, **head)
         self.residual_decoders = nn.ModuleList(
-            PoseDecoder(self.encoder.num_ch_enc, 1, 1, zero_init=zero_init_residual, hidden=hidden)
+            PoseDecoder(self.encoder.num_ch_enc, 1, 1, zero_init=zero_init_residual, **head)
             for _ in range(num_residual))
 
     @property

@@ -52,6 +52,11 @@ def _lr_at(cfg: Config, epoch: int) -> float:
     return cfg.train.lr * cfg.train.lr_decay ** sum(epoch >= e for e in cfg.train.lr_decay_epochs)
 
 
+def warmup_factor(step: int, warmup_steps: int) -> float:
+    """Linear warm-up multiplier of optimiser step ``step`` (0-based): (step + 1) / N for the first N steps, then 1."""
+    return 1.0 if warmup_steps <= 0 else min(1.0, (step + 1) / warmup_steps)
+
+
 def _dist_info():
     world = int(os.environ.get("WORLD_SIZE", "1"))
     return world, int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0"))
@@ -138,6 +143,9 @@ def train(cfg: Config, resume: bool = True, progress: bool = True, callback=None
                         raise NonFiniteLoss(f"non-finite loss at step {step + 1}: term {k!r} = "
                                             f"{terms[k].item()}; the last good checkpoint is {ckpt_path}")
                 optimizer.zero_grad(set_to_none=True)
+                if tc.warmup_steps > 0 and step <= tc.warmup_steps:  # on top of the epoch schedule
+                    for g, lr in zip(optimizer.param_groups, scheduler.get_last_lr()):
+                        g["lr"] = lr * warmup_factor(step, tc.warmup_steps)
                 scaler.scale(terms["loss"]).backward()
                 scaler.step(optimizer)
                 scaler.update()

@@ -148,6 +148,16 @@ def test_pose_decoder_shapes_and_scaling(tiny_features):
     assert zero.net[3].bias.grad.abs().sum() > 0
 
 
+def test_pose_decoder_output_factors(tiny_features):
+    enc, feats = tiny_features
+    torch.manual_seed(0)
+    dec = PoseDecoder(enc.num_ch_enc, hidden=32, rot_scale=0.002, trans_scale=0.05)
+    aa, t = dec(feats)
+    raw_mean = dec.raw(feats).mean(dim=(2, 3)).view(2, 1, 1, 6)
+    torch.testing.assert_close(aa, 0.002 * raw_mean[..., :3])
+    torch.testing.assert_close(t, 0.05 * raw_mean[..., 3:])
+
+
 # ---------------------------------------------------------------- attention (Eq. 9-10)
 def test_attention_rows_sum_to_one_and_identity_start():
     att = SelfAttention(8)  # zero-initialised output conv

@@ -1,13 +1,17 @@
-"""The CPU training-recipe switches: ``model.init_depth`` (disparity bias start) and ``model.v1_multiscale``."""
+"""The CPU training-recipe switches: ``model.init_depth`` (disparity bias start), ``model.v1_multiscale``, the pose
+heads' output factors, spread validation and fixed-size validation/test rooms."""
 import pytest
 import torch
 from torch.utils.data import default_collate
 
 from mi_lib import losses
+from mi_lib.checkpoint import build_model
 from mi_lib.config import resolve
+from mi_lib.data.loader import make_dataset
 from mi_lib.data.synthetic import SyntheticDataset
 from mi_lib.geometry import disp_to_depth, warp
 from mi_lib.model import MonoIndoor
+from mi_lib.validate import validate
 
 
 @pytest.fixture(scope="module")
@@ -94,3 +98,41 @@ def test_v1_multiscale_widens_the_basin():
         assert err["gt"] < err["wrong"] < err["identity"], (s, err)
         lost[s] = (err["wrong"] - err["gt"]) / (err["identity"] - err["gt"])
     assert lost[3] < lost[0], lost
+
+
+def test_pose_output_factors_reach_the_model_heads():
+    cfg = resolve("full", overrides={"model.width": 8, "model.pose_rot_scale": 0.003, "model.pose_trans_scale": 0.05})
+    net = build_model(cfg).pose_net
+    heads = [net.decoder, *net.residual_decoders]
+    assert [(h.rot_scale, h.trans_scale) for h in heads] == [(0.003, 0.05)] * len(heads) and len(heads) == 2
+
+
+def test_validation_samples_are_spread_over_the_split():
+    seen = []
+
+    class Rooms(torch.utils.data.Dataset):  # 4 "rooms" of 10 samples; only the index is recorded
+        def __len__(self):
+            return 40
+
+        def __getitem__(self, i):
+            seen.append(i)
+            g = torch.full((1, 8, 8), 2.0)
+            return {("color", 0, 0): torch.rand(3, 8, 8), "depth_gt": g}
+
+    class Const(torch.nn.Module):
+        def predict_depth(self, x):
+            return torch.ones(x.shape[0], 1, *x.shape[-2:])
+
+    out = validate(Const(), Rooms(), "cpu", max_samples=8)
+    assert seen == [0, 5, 10, 15, 20, 25, 30, 35]  # every room, not the first 8 samples of room 0
+    assert out["val_abs_rel"] == pytest.approx(0.0)
+
+
+def test_val_frames_per_scene_keeps_the_test_split_fixed():
+    over = {"data.height": 64, "data.width": 64, "data.num_scenes": 3, "data.frames_per_scene": 4,
+            "data.val_scenes": 2, "data.val_frames_per_scene": 7}
+    cfg = resolve("full", overrides=over)
+    assert len(make_dataset(cfg, "train")) == 3 * (4 - 2)  # frame ids (0, -1, 1): 2 targets per scene
+    assert len(make_dataset(cfg, "test")) == len(make_dataset(cfg, "val")) == 2 * (7 - 2)
+    cfg0 = resolve("full", overrides={**over, "data.val_frames_per_scene": 0})
+    assert len(make_dataset(cfg0, "test")) == 2 * (4 - 2)  # 0: same as the training rooms

@@ -10,7 +10,7 @@ import torch
 from mi_lib.checkpoint import load_checkpoint, load_model
 from mi_lib.config import resolve
 from mi_lib.logging import read_log
-from mi_lib.train import _lr_at, main, train
+from mi_lib.train import _lr_at, main, train, warmup_factor
 
 TINY = {"data.height": 64, "data.width": 64, "data.num_scenes": 2, "data.frames_per_scene": 6, "data.val_scenes": 1,
         "train.batch_size": 2, "train.log_every": 1, "train.ckpt_every": 1000, "model.width": 8, "train.threads": 1,
@@ -51,6 +51,29 @@ def test_lr_schedule_applied_per_epoch(tmp_path):
     lrs = {r["epoch"]: r["lr"] for r in read_log(tmp_path / "s" / "log.csv")}
     assert lrs[0] == pytest.approx(1e-3) and lrs[1] == pytest.approx(1e-4) and lrs[2] == pytest.approx(1e-4)
     assert out["epoch"] == 3
+
+
+def test_warmup_factor_known_answers():
+    assert warmup_factor(0, 0) == 1.0 and warmup_factor(10, 0) == 1.0  # off: the paper
+    assert [warmup_factor(s, 4) for s in range(6)] == [0.25, 0.5, 0.75, 1.0, 1.0, 1.0]
+
+
+def test_warmup_ramps_the_logged_lr_then_follows_the_schedule(tmp_path):
+    cfg = _cfg(tmp_path, "w", **{"train.max_steps": 6, "train.lr": 1e-3, "train.warmup_steps": 4})
+    train(cfg, progress=False)
+    lrs = [r["lr"] for r in read_log(tmp_path / "w" / "log.csv")]
+    assert lrs == pytest.approx([2.5e-4, 5e-4, 7.5e-4, 1e-3, 1e-3, 1e-3])
+    ckpt = load_checkpoint(tmp_path / "w" / "last.pt")  # the pose group keeps its own multiplier
+    assert [g["lr"] for g in ckpt["optimizer"]["param_groups"]] == pytest.approx([1e-3, 1e-3])
+
+
+def test_warmup_resumes_exactly(tmp_path):
+    kw = {"train.lr": 1e-3, "train.warmup_steps": 3}
+    full = train(_cfg(tmp_path, "a", **{"train.max_steps": 4}, **kw), progress=False)
+    train(_cfg(tmp_path, "b", **{"train.max_steps": 2}, **kw), progress=False)
+    resumed = train(_cfg(tmp_path, "b", **{"train.max_steps": 4}, **kw), progress=False)
+    a, b = full["model"].state_dict(), resumed["model"].state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
 
 
 def test_non_finite_loss_stops_with_the_step_and_term(tmp_path, monkeypatch):

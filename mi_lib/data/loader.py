@@ -21,7 +21,8 @@ def make_dataset(cfg, split: str):
     if d.name == "synthetic":
         from .synthetic import SyntheticDataset
         n = d.num_scenes if train else d.val_scenes
-        return SyntheticDataset(split=split, num_scenes=n, frames_per_scene=d.frames_per_scene, height=d.height,
+        frames = d.frames_per_scene if train or not d.val_frames_per_scene else d.val_frames_per_scene
+        return SyntheticDataset(split=split, num_scenes=n, frames_per_scene=frames, height=d.height,
                                 width=d.width, mode=d.mode, frame_ids=tuple(m.frame_ids), num_scales=len(m.scales),
                                 color_aug=d.color_aug and train, flip=d.flip and train, seed=cfg.train.seed,
                                 cache=d.cache, **d.extra)

@@ -13,7 +13,7 @@ Features = Sequence[torch.Tensor]
 
 class PoseDecoder(nn.Module):
     """Monodepth2 pose head: per input feature set a 1x1 ``squeeze`` conv (c4 -> hidden) + ReLU, concat, two 3x3
-    convs + ReLU, a 1x1 conv to ``6 * F``, mean over (H, W), times 0.01.
+    convs + ReLU, a 1x1 conv to ``6 * F``, mean over (H, W), times 0.01 (``rot_scale`` / ``trans_scale``).
 
     Args:
         num_ch_enc: encoder channel counts (only the last, ``num_ch_enc[-1]``, is used).
@@ -24,6 +24,8 @@ class PoseDecoder(nn.Module):
         zero_init: zero the last conv (weight and bias) so the initial output is exactly the identity pose --
             useful for residual pose heads.
         hidden: channels of the hidden convs (256 in Monodepth2).
+        rot_scale, trans_scale: output factors of the axis-angle (radians) and translation (depth units) halves;
+            0.01 each in Monodepth2. A larger ``trans_scale`` makes translation as cheap to express as rotation.
 
     Module names (``net.0`` squeeze, ``net.1..3`` pose convs) follow Monodepth2's ``self.net`` ModuleList.
 
@@ -33,8 +35,10 @@ class PoseDecoder(nn.Module):
     """
 
     def __init__(self, num_ch_enc: Sequence[int], num_input_features: int = 1, num_frames_to_predict_for: int = 1,
-                 stride: int = 1, zero_init: bool = False, hidden: int = 256):
+                 stride: int = 1, zero_init: bool = False, hidden: int = 256, rot_scale: float = 0.01,
+                 trans_scale: float = 0.01):
         super().__init__()
+        self.rot_scale, self.trans_scale = float(rot_scale), float(trans_scale)
         self.num_ch_enc = [int(c) for c in num_ch_enc]
         self.num_input_features = int(num_input_features)
         self.num_frames_to_predict_for = int(num_frames_to_predict_for)
@@ -64,7 +68,7 @@ class PoseDecoder(nn.Module):
         return sets
 
     def raw(self, features: Union[Features, Sequence[Features]]) -> torch.Tensor:
-        """The conv output before averaging and the 0.01 factor: ``(B, 6F, h', w')``."""
+        """The conv output before averaging and the output factors: ``(B, 6F, h', w')``."""
         sets = self._feature_sets(features)
         squeeze, pose0, pose1, pose2 = self.net
         x = torch.cat([self.relu(squeeze(f[-1])) for f in sets], 1)  # (B, n * hidden, h, w)
@@ -74,5 +78,5 @@ class PoseDecoder(nn.Module):
 
     def forward(self, features: Union[Features, Sequence[Features]]) -> Tuple[torch.Tensor, torch.Tensor]:
         out = self.raw(features).mean(3).mean(2)  # (B, 6F)
-        out = 0.01 * out.view(-1, self.num_frames_to_predict_for, 1, 6)  # (B, F, 1, 6)
-        return out[..., :3], out[..., 3:]
+        out = out.view(-1, self.num_frames_to_predict_for, 1, 6)  # (B, F, 1, 6)
+        return self.rot_scale * out[..., :3], self.trans_scale * out[..., 3:]
