@@ -1,8 +1,8 @@
 """MonoIndoor Lab: self-supervised monocular depth estimation for indoor scenes (Ji et al., ICCV 2021).
 
 Layers (bottom to top): geometry -> losses -> networks -> residual_pose -> model -> train / evaluate / predict /
-ablation / bench / demo. Beside them: data (synthetic world, real datasets, the sample layout), metrics, viz,
-config, checkpoint.
+ablation / upper_bound / bench / demo. Beside them: data (synthetic world, real datasets, the sample layout),
+metrics, viz, config, checkpoint.
 """
 from . import data, geometry, losses, metrics
 from .checkpoint import export_checkpoint, load_model, load_pretrained, save_checkpoint, shipped_checkpoint

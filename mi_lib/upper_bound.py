@@ -1,0 +1,114 @@
+"""A supervised reference for the self-supervised runs: the same depth network trained on the GT depth.
+
+Not in the paper. It answers "how much could this network, data and step budget give at best?" when a
+self-supervised run (Eq. 7) barely beats the constant-depth reference: on the synthetic world the tiny ``full``
+depth network trained on GT depth for the recipe's budget reaches what the self-supervised one does on the recipe's
+32 rooms, and far more with 1024 rooms (``mi_lib/checkpoints/README.md``, "Why the margin is small").
+
+``python -m mi_lib.upper_bound --config demo_synthetic --steps 3000 --set data.num_scenes=1024 ...`` trains the depth
+network (encoder, decoder, scale net; no pose) with the scale-invariant log loss, evaluates it on the test split like
+``mi_lib.evaluate`` (median scaled, next to the constant reference) and writes ``metrics.json``.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import torch
+from tqdm.auto import tqdm
+
+from .checkpoint import build_model
+from .config import resolve
+from .data.loader import EpochSampler, make_dataset, make_loader
+from .evaluate import evaluate_depth_model, format_table, protocol_for, write_json
+from .train import seed_everything
+
+__all__ = ["silog_loss", "train_supervised", "main"]
+
+
+def silog_loss(pred: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor, lam: float = 0.85) -> torch.Tensor:
+    """Scale-invariant log loss (Eigen et al. 2014), averaged over the batch.
+
+    Per image, with e = log pred - log gt over the valid pixels: sqrt(mean(e^2) - lam * mean(e)^2). With lam = 1 a
+    prediction k * gt costs 0 for any k > 0 (the median-scaled evaluation cannot see the scale either).
+
+    Args:
+        pred: (B, 1, H, W) predicted depth, metres (> 0).
+        gt: (B, 1, H, W) GT depth, metres.
+        valid: (B, 1, H, W) bool, pixels with GT.
+        lam: 0 = RMS log error, 1 = fully scale invariant.
+    Returns:
+        scalar loss.
+    """
+    if pred.shape != gt.shape or valid.shape != gt.shape or pred.dim() != 4:
+        raise ValueError(f"silog_loss expects pred, gt, valid of one (B, 1, H, W) shape; got {tuple(pred.shape)}, "
+                         f"{tuple(gt.shape)}, {tuple(valid.shape)}")
+    e = (pred.clamp_min(1e-6).log() - gt.clamp_min(1e-6).log()) * valid  # (B, 1, H, W), 0 off the GT
+    n = valid.flatten(1).sum(1).clamp_min(1)  # (B,)
+    mean, sq = e.flatten(1).sum(1) / n, e.pow(2).flatten(1).sum(1) / n  # (B,) each
+    return (sq - lam * mean ** 2).clamp_min(1e-12).sqrt().mean()
+
+
+def train_supervised(cfg, steps: int, lr: float | None = None, progress: bool = True) -> torch.nn.Module:
+    """The depth network of ``build_model(cfg)`` trained for ``steps`` Adam steps on the GT depth (SILog loss)."""
+    seed_everything(cfg.train.seed)
+    if cfg.train.threads > 0:
+        torch.set_num_threads(cfg.train.threads)
+    tc, data = cfg.train, make_dataset(cfg, "train")
+    model = build_model(cfg)
+    depth_params = [q for n, q in model.named_parameters() if not n.startswith("pose_net.")]
+    opt = torch.optim.Adam(depth_params, lr=tc.lr if lr is None else lr)
+    sampler, step, epoch = EpochSampler(len(data), tc.seed), 0, 0
+    bar = tqdm(total=steps, desc="supervised", disable=not progress)
+    while step < steps:
+        sampler.set_epoch(epoch)
+        for batch in make_loader(data, sampler, tc.batch_size, tc.num_workers, epoch, tc.seed):
+            model.train()
+            gt = batch["depth_gt"]  # (B, 1, H, W) metres
+            pred = model.depth_forward(batch[("color_aug", 0, 0)])[("depth", 0)]  # (B, 1, H, W)
+            valid = (gt > cfg.model.min_depth) & (gt < cfg.model.max_depth)
+            loss = silog_loss(pred, gt, valid)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            step += 1
+            bar.update(1)
+            bar.set_postfix(silog=f"{loss.item():.4f}")
+            if step >= steps:
+                break
+        epoch += 1
+    bar.close()
+    return model.eval()
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m mi_lib.upper_bound", description=__doc__.splitlines()[0])
+    p.add_argument("--config", default="demo_synthetic")
+    p.add_argument("--preset", default=None)
+    p.add_argument("--steps", type=int, default=0, help="optimiser steps (default: the config's train.max_steps)")
+    p.add_argument("--lr", type=float, default=None, help="learning rate (default: the config's train.lr)")
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="config overrides")
+    p.add_argument("--out", default="runs/upper_bound")
+    p.add_argument("--eval-samples", type=int, default=0, help="test images (0: the whole split)")
+    a = p.parse_args(argv)
+    try:
+        cfg = resolve(a.preset, a.config, a.set)
+        steps = a.steps or cfg.train.max_steps
+        if steps <= 0:
+            raise ValueError("give --steps (the config sets no train.max_steps)")
+        model = train_supervised(cfg, steps, a.lr)
+        test_cfg = resolve(a.preset, a.config, [*a.set, "data.color_aug=false", "data.flip=false"])
+        res = evaluate_depth_model(model, make_dataset(test_cfg, "test"), protocol_for(cfg.data.name),
+                                   max_samples=a.eval_samples)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    rows = {f"supervised {cfg.preset}": res["model"], "constant_depth": res["constant_depth"]}
+    write_json(rows, Path(a.out) / "metrics.json")
+    print(format_table(rows, title=f"GT-depth supervised reference, {steps} steps, test split ({res['n']} images)"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
