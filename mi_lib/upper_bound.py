@@ -19,7 +19,7 @@ import torch
 from tqdm.auto import tqdm
 
 from .checkpoint import build_model
-from .config import resolve
+from .config import apply_overrides, resolve
 from .data.loader import EpochSampler, make_dataset, make_loader
 from .evaluate import evaluate_depth_model, format_table, protocol_for, write_json
 from .train import seed_everything
@@ -98,8 +98,8 @@ def main(argv=None) -> int:
         if steps <= 0:
             raise ValueError("give --steps (the config sets no train.max_steps)")
         model = train_supervised(cfg, steps, a.lr)
-        test_cfg = resolve(a.preset, a.config, [*a.set, "data.color_aug=false", "data.flip=false"])
-        res = evaluate_depth_model(model, make_dataset(test_cfg, "test"), protocol_for(cfg.data.name),
+        apply_overrides(cfg, {"data.color_aug": False, "data.flip": False})  # evaluate on the unaugmented frames
+        res = evaluate_depth_model(model, make_dataset(cfg, "test"), protocol_for(cfg.data.name),
                                    max_samples=a.eval_samples)
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
