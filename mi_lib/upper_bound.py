@@ -7,7 +7,8 @@ depth network trained on GT depth for the recipe's budget reaches what the self-
 
 ``python -m mi_lib.upper_bound --config demo_synthetic --steps 3000 --set data.num_scenes=1024 ...`` trains the depth
 network (encoder, decoder, scale net; no pose) with the scale-invariant log loss, evaluates it on the test split like
-``mi_lib.evaluate`` (median scaled, next to the constant reference) and writes ``metrics.json``.
+``mi_lib.evaluate`` (median scaled, next to the constant reference and the training set's mean layout,
+:func:`layout_prior`) and writes ``metrics.json``.
 """
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ from .data.loader import EpochSampler, make_dataset, make_loader
 from .evaluate import evaluate_depth_model, format_table, protocol_for, write_json
 from .train import seed_everything
 
-__all__ = ["silog_loss", "train_supervised", "main"]
+__all__ = ["silog_loss", "train_supervised", "LayoutPrior", "layout_prior", "main"]
 
 
 def silog_loss(pred: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor, lam: float = 0.85) -> torch.Tensor:
@@ -82,6 +83,42 @@ def train_supervised(cfg, steps: int, lr: float | None = None, progress: bool = 
     return model.eval()
 
 
+class LayoutPrior(torch.nn.Module):
+    """A second trivial reference: one fixed relative-depth map for every image (the training set's layout).
+
+    ``predict_depth(images (B, 3, H, W)) -> (B, 1, H, W)``, the map resized to the images' size (bilinear). Under
+    median scaling it beats the constant only when the views share a layout (floor near at the bottom, ...).
+    """
+
+    def __init__(self, rel_depth: torch.Tensor):
+        super().__init__()
+        self.register_buffer("rel_depth", rel_depth.reshape(1, 1, *rel_depth.shape[-2:]))  # (1, 1, H, W)
+
+    @torch.no_grad()
+    def predict_depth(self, images: torch.Tensor) -> torch.Tensor:
+        m = torch.nn.functional.interpolate(self.rel_depth, images.shape[-2:], mode="bilinear", align_corners=False)
+        return m.to(images).expand(len(images), -1, -1, -1)
+
+
+def layout_prior(dataset, min_depth: float = 0.1, max_depth: float = 20.0, max_samples: int = 512) -> LayoutPrior:
+    """The per-pixel geometric mean of depth / median depth over up to ``max_samples`` items of ``dataset``
+    (spread over it; "depth_gt" (1, H, W) metres, pixels outside (min_depth, max_depth) left out)."""
+    n = len(dataset)
+    idx = range(n) if n <= max_samples else (torch.arange(max_samples) * n // max_samples).tolist()
+    logsum, count = None, None
+    for i in idx:
+        gt = dataset[i]["depth_gt"][0]  # (H, W) metres
+        ok = (gt > min_depth) & (gt < max_depth)
+        if not ok.any():
+            continue
+        e = torch.where(ok, (gt.clamp_min(min_depth) / gt[ok].median()).log(), torch.zeros_like(gt))  # (H, W)
+        logsum = e if logsum is None else logsum + e
+        count = ok.float() if count is None else count + ok.float()
+    if logsum is None:
+        raise ValueError("layout_prior: the dataset has no valid ground-truth depth")
+    return LayoutPrior((logsum / count.clamp_min(1)).exp())  # pixels never valid: relative depth 1
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m mi_lib.upper_bound", description=__doc__.splitlines()[0])
     p.add_argument("--config", default="demo_synthetic")
@@ -99,12 +136,15 @@ def main(argv=None) -> int:
             raise ValueError("give --steps (the config sets no train.max_steps)")
         model = train_supervised(cfg, steps, a.lr)
         apply_overrides(cfg, {"data.color_aug": False, "data.flip": False})  # evaluate on the unaugmented frames
-        res = evaluate_depth_model(model, make_dataset(cfg, "test"), protocol_for(cfg.data.name),
-                                   max_samples=a.eval_samples)
+        test, proto = make_dataset(cfg, "test"), protocol_for(cfg.data.name)
+        res = evaluate_depth_model(model, test, proto, max_samples=a.eval_samples)
+        prior = layout_prior(make_dataset(cfg, "train"), proto.min_depth, proto.max_depth)
+        res_prior = evaluate_depth_model(prior, test, proto, max_samples=a.eval_samples)
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    rows = {f"supervised {cfg.preset}": res["model"], "constant_depth": res["constant_depth"]}
+    rows = {f"supervised {cfg.preset}": res["model"], "layout_prior": res_prior["model"],
+            "constant_depth": res["constant_depth"]}
     write_json(rows, Path(a.out) / "metrics.json")
     print(format_table(rows, title=f"GT-depth supervised reference, {steps} steps, test split ({res['n']} images)"))
     return 0

@@ -8,6 +8,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 import torch  # noqa: E402
 
+from mi_lib.data.synthetic import MODES  # noqa: E402
 from mi_lib.lessons import n01_indoor as n01  # noqa: E402
 
 
@@ -50,7 +51,7 @@ def test_tables_and_stat_plots(world):
     _is_fig(world.draw_floor_plans(scene=0), 2)
     st = world.challenge_stats(width=96)
     assert st is world.challenge_stats(width=96)  # kept
-    assert set(st["rotation"]) == set(st["parallax"]) == {"handheld", "mav", "driving"}
+    assert set(st["rotation"]) == set(st["parallax"]) == set(MODES)
     _is_fig(n01.plot_depth_ranges(st["depth"]), 2)
     _is_fig(n01.plot_depth_ranges(st["depth"], scene_t=[1.0, 0.0]), 2)
     _is_fig(n01.plot_rotation(st["rotation"]), 2)

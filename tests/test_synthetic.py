@@ -188,6 +188,40 @@ def test_rotation_and_parallax_statistics_per_mode():
     assert abs(np.median(a) - 1.0) < 0.05 and abs(np.median(t) - 0.05) < 0.005
 
 
+def test_walkthrough_films_across_the_room():
+    """walkthrough: the path stays in one end third, the camera looks along the long axis towards the far end,
+    pitched down, so the views share a layout: the floor (near) at the bottom, farther in the middle."""
+    ends = set()
+    for i, t in enumerate((0.2, 0.5, 1.0)):
+        sc = make_scene(20 + i, t=t)
+        for seed in range(3):
+            tr = make_trajectory(sc, "walkthrough", num_frames=20, seed=seed)
+            x = tr.raw_poses[:, 0, 3]
+            (x0, _), (x1, _) = sc.clearing - [[-CAMERA_MARGIN] * 2, [CAMERA_MARGIN] * 2]
+            fwd = tr.poses[:, :3, 2]  # camera z axis in the world
+            toward_high = fwd[:, 0].mean() > 0
+            ends.add(toward_high)
+            third = (x1 - x0) / 3 + 1e-6
+            assert (np.all(x <= x0 + third) if toward_high else np.all(x >= x1 - third)), (t, seed)
+            yaw = np.degrees(np.arctan2(fwd[:, 1], fwd[:, 0] if toward_high else -fwd[:, 0]))
+            assert np.abs(yaw).max() < 70, (t, seed)
+            assert np.median(np.degrees(np.arcsin(fwd[:, 2]))) < -5  # looking down a little
+    assert ends == {True, False}  # both ends are drawn
+    shares = {}
+    for mode in ("walkthrough", "handheld"):
+        ds = SyntheticDataset("train", num_scenes=4, frames_per_scene=6, height=64, width=96, mode=mode)
+        v, u = np.mgrid[0:64, 0:96]
+        rays = np.stack([(u - ds.K[0, 2]) / ds.K[0, 0], (v - ds.K[1, 2]) / ds.K[1, 1], np.ones((64, 96))], -1)
+        floor = []
+        for i in range(4):
+            for k in range(6):
+                T_w_c = ds.trajectory(i).poses[k]
+                p_w = (rays * ds.frame(i, k)[1][..., None]) @ T_w_c[:3, :3].T + T_w_c[:3, 3]  # (H, W, 3) world
+                floor.append((p_w[..., 2] < 0.02).mean())  # share of floor pixels
+        shares[mode] = np.mean(np.array(floor) > 0.05)  # share of views that show the floor
+    assert shares["walkthrough"] >= 0.75 and shares["handheld"] <= 0.5, shares  # measured 0.875 and 0.25
+
+
 def test_sample_layout_and_indexing():
     ds = SyntheticDataset("train", num_scenes=2, frames_per_scene=5, height=64, width=96, color_aug=True, aug_seed=0)
     assert len(ds) == 2 * 3 and ds.locate(0) == (0, 1) and ds.locate(5) == (1, 3)

@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from mi_lib.upper_bound import main, silog_loss
+from mi_lib.upper_bound import layout_prior, main, silog_loss
 
 
 def _gt():
@@ -52,7 +52,7 @@ def test_cli_trains_evaluates_and_writes_metrics(tmp_path, capsys):
                "train.threads=1"])
     assert rc == 0
     rows = json.loads((tmp_path / "metrics.json").read_text())
-    assert set(rows) == {"supervised full,tiny", "constant_depth"}
+    assert set(rows) == {"supervised full,tiny", "layout_prior", "constant_depth"}
     assert {"abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"} <= set(rows["constant_depth"])
     assert "GT-depth supervised reference, 2 steps" in capsys.readouterr().out
 
@@ -61,3 +61,20 @@ def test_cli_user_errors_exit_nonzero(capsys):
     assert main(["--config", "no_such_config", "--steps", "1"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error:") and "Traceback" not in err
+
+
+def test_layout_prior_recovers_a_shared_layout():
+    """Images that share one layout at different scales: the prior is that layout over its median, whatever the
+    scales; pixels outside the caps are left out; it predicts the same map for every image, at the images' size."""
+    rows = torch.linspace(1.0, 3.0, 8)[:, None].expand(8, 6)  # (H, W) depth grows down the rows
+    data = [{"depth_gt": (k * rows)[None].clone()} for k in (0.5, 1.0, 4.0)]
+    data[1]["depth_gt"][0, 0, 0] = 50.0  # beyond the cap: ignored (one at each end keeps the median)
+    data[1]["depth_gt"][0, -1, -1] = 0.0  # no GT: ignored
+    prior = layout_prior(data, 0.1, 20.0)
+    expect = rows / rows.median()
+    assert torch.allclose(prior.rel_depth[0, 0], expect, atol=1e-5)
+    out = prior.predict_depth(torch.zeros(2, 3, 16, 12, dtype=torch.float64))
+    assert out.shape == (2, 1, 16, 12) and out.dtype == torch.float64
+    assert torch.allclose(out[0], out[1]) and out[0, 0, -1].mean() > out[0, 0, 0].mean()
+    with pytest.raises(ValueError, match="no valid"):
+        layout_prior([{"depth_gt": torch.zeros(1, 4, 4)}])

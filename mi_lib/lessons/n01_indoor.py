@@ -16,7 +16,7 @@ from ..data.synthetic import MODES, SyntheticDataset
 __all__ = ["FigureImage", "IndoorWorld", "draw_floor_plan", "plot_depth_ranges", "plot_rotation", "plot_motion",
            "draw_view_synthesis", "MODE_COLORS", "FIG_DPI"]
 
-MODE_COLORS = {"handheld": "tab:orange", "mav": "tab:green", "driving": "tab:blue"}
+MODE_COLORS = {"handheld": "tab:orange", "mav": "tab:green", "driving": "tab:blue", "walkthrough": "tab:purple"}
 FIG_DPI = 80  # figures are mostly image panels: 80 dpi keeps the executed notebooks small
 FIXED_VMAX = 10.0  # metres: one colour scale for every room in the browser (a hall is ~10 m deep)
 

@@ -2,7 +2,7 @@
 rotational motions" because they are "captured by hand-held cameras or MAVs", whereas driving motion is "mostly
 translational"; Sec. 3.3 residual pose estimation).
 
-Three modes:
+Four modes:
 
 * ``handheld``: a person walking slowly and looking around: a smooth 3-D path at 1.2-1.7 m height, heading
   (yaw) sweeping left and right independently of the walking direction, pitch around -8 deg +-12 deg, roll +-5 deg.
@@ -11,12 +11,17 @@ Three modes:
 * ``driving``: for contrast, KITTI-like forward motion along a straight aisle of the room (``Scene.lane_y``) at a
   fixed height, heading fixed along +x up to a +-1.5 deg wobble; the aisle is traversed back and forth (the camera
   reverses without turning), so motion stays translational.
+* ``walkthrough``: a person at one end of the room filming across it, as NYUv2's Kinect sweeps do: the path stays
+  in the third of the clearing at the low-x or high-x end (drawn per sequence), the heading sweeps +-20 deg around
+  the room's long axis towards the far end, pitch -15 deg +-6 deg (the floor is in view), roll +-3 deg. Unlike
+  ``handheld``, whose heading drifts so the camera often faces a near wall, the views share an indoor layout
+  (floor near at the bottom, the far wall in the middle), the monocular cue a depth network learns first.
 
 Translation and rotation per frame are set separately: the path is resampled at constant arc length
 ``trans_per_frame`` (metres per rendered frame) and the orientation process is time-warped so that the median
 rotation between consecutive rendered frames is ``rot_per_frame`` (degrees). Every ``stride``-th rendered frame is
 kept, so kept frames move ~``stride`` times as much. Defaults give 18 cm and ~3 deg (handheld), 14 cm and
-~2.5 deg (mav), 18 cm and ~0.3 deg (driving) per kept frame. At 128 px width that is a median translation parallax
+~2.5 deg (mav), 18 cm and ~0.3 deg (driving), 18 cm and ~2 deg (walkthrough) per kept frame. At 128 px width that is a median translation parallax
 of ~5-6 px (enough depth signal for self-supervision; 3-8 cm per frame gave only 1-3 px and did not train) against
 ~6 px (handheld) / ~0.6 px (driving) of rotation-induced pixel motion (see ``mi_lib.data.stats``).
 
@@ -36,12 +41,13 @@ from .scene import Scene
 __all__ = ["MODES", "MODE_DEFAULTS", "CAMERA_MARGIN", "Trajectory", "make_trajectory", "rotation_from_euler",
            "clearance"]
 
-MODES = ("handheld", "mav", "driving")
+MODES = ("handheld", "mav", "driving", "walkthrough")
 #: per-rendered-frame motion and kept-frame stride of each mode
 MODE_DEFAULTS = {
     "handheld": {"trans_per_frame": 0.09, "rot_per_frame": 1.5, "stride": 2},
     "mav": {"trans_per_frame": 0.07, "rot_per_frame": 1.25, "stride": 2},
     "driving": {"trans_per_frame": 0.09, "rot_per_frame": 0.15, "stride": 2},
+    "walkthrough": {"trans_per_frame": 0.09, "rot_per_frame": 1.0, "stride": 2},
 }
 CAMERA_MARGIN = 0.3
 _MODE_CODE = {m: i for i, m in enumerate(MODES)}
@@ -108,6 +114,8 @@ def _orientation(rng, mode, n, rot_deg, yaw_centre=0.0):
     deg = np.pi / 180
     if mode == "driving":
         yaw0, spec = 0.0, {"yaw": 1.5, "pitch": (-2.0, 0.5), "roll": 0.5, "rate": 0.0}
+    elif mode == "walkthrough":
+        yaw0, spec = yaw_centre, {"yaw": 20.0, "pitch": (-15.0, 6.0), "roll": 3.0, "rate": 0.0}
     elif mode == "mav":
         yaw0, spec = yaw_centre + rng.uniform(-1, 1), {"yaw": 25.0, "pitch": (0.0, 8.0), "roll": 12.0, "rate": 40.0}
     else:
@@ -157,10 +165,18 @@ def _free_window(scene, pts, margin):
     return not hit.any()
 
 
-def _path(rng, scene, mode, length, margin):
-    """Control points and arc-length table of a collision-free B-spline at least ``length`` metres long."""
+def _path(rng, scene, mode, length, margin, end=0):
+    """Control points and arc-length table of a collision-free B-spline at least ``length`` metres long.
+    ``walkthrough`` paths stay in the third of the clearing at the low-x (``end`` 0) or high-x (1) end."""
     L = scene.size
     lo_xy, hi_xy = scene.clearing[0] + margin, scene.clearing[1] - margin
+    if mode == "walkthrough":
+        third = max(hi_xy[0] - lo_xy[0], 0.0) / 3
+        lo_xy, hi_xy = lo_xy.copy(), hi_xy.copy()
+        if end == 0:
+            hi_xy[0] = lo_xy[0] + third
+        else:
+            lo_xy[0] = hi_xy[0] - third
     zr = (1.2, min(1.7, L[2] - 0.5)) if mode == "handheld" else (0.5, L[2] - 0.5)
     lo, hi = np.array([*lo_xy, max(zr[0], margin)]), np.array([*hi_xy, max(min(zr[1], L[2] - margin), zr[0])])
     hi = np.maximum(hi, lo)
@@ -199,7 +215,7 @@ def _path(rng, scene, mode, length, margin):
             return C, s, arc
 
 
-def _positions(rng, scene, mode, n, v, margin):
+def _positions(rng, scene, mode, n, v, margin, end=0):
     if mode == "driving":
         x0, x1 = scene.clearing[0, 0] + margin, scene.clearing[1, 0] - margin
         span = max(x1 - x0, 1e-6)
@@ -210,7 +226,7 @@ def _positions(rng, scene, mode, n, v, margin):
         sway = 0.02 * np.sin(2 * np.pi * s / rng.uniform(3, 6) + rng.uniform(0, 2 * np.pi))
         return np.stack([x, scene.lane_y + sway, np.full(n, z)], 1)
     length = v * (n - 1)
-    C, s, arc = _path(rng, scene, mode, length + 1e-6, margin)
+    C, s, arc = _path(rng, scene, mode, length + 1e-6, margin, end)
     target = v * np.arange(n)
     if arc[-1] < length:  # pathological: path stalled; slow down rather than leave the free space
         target = target * (arc[-1] / max(length, 1e-12))
@@ -252,9 +268,11 @@ def make_trajectory(scene: Scene, mode: str = "handheld", num_frames: int = 50, 
         raise ValueError(f"scene {scene.name}: clearing {scene.clearing.tolist()} is too small for margin {margin} m")
     rng = np.random.default_rng([scene.seed, int(seed), _MODE_CODE[mode]])
     n = (num_frames - 1) * stride + 1
-    pos = _positions(rng, scene, mode, n, v, margin)
+    end = int(rng.integers(2)) if mode == "walkthrough" else 0
+    pos = _positions(rng, scene, mode, n, v, margin, end)
     to_centre = scene.size[:2] / 2 - pos[0, :2]
-    R = _orientation(rng, mode, n, rot, float(np.arctan2(to_centre[1], to_centre[0])))
+    yaw_centre = float(np.pi * end) if mode == "walkthrough" else float(np.arctan2(to_centre[1], to_centre[0]))
+    R = _orientation(rng, mode, n, rot, yaw_centre)
     T = np.tile(np.eye(4), (n, 1, 1))
     T[:, :3, :3], T[:, :3, 3] = R, pos
     w = rng.uniform(2 * np.pi / 200, 2 * np.pi / 60, 3)
