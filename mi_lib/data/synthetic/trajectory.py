@@ -11,9 +11,10 @@ Four modes:
 * ``driving``: for contrast, KITTI-like forward motion along a straight aisle of the room (``Scene.lane_y``) at a
   fixed height, heading fixed along +x up to a +-1.5 deg wobble; the aisle is traversed back and forth (the camera
   reverses without turning), so motion stays translational.
-* ``walkthrough``: a person at one end of the room filming across it, as NYUv2's Kinect sweeps do: the path stays
-  in the third of the clearing at the low-x or high-x end (drawn per sequence), the heading sweeps +-20 deg around
-  the room's long axis towards the far end, pitch -15 deg +-6 deg (the floor is in view), roll +-3 deg. Unlike
+* ``walkthrough``: a camera at one end of the room filming across it, as NYUv2's Kinect sweeps do: the path stays
+  in the third of the clearing at the low-x or high-x end (drawn per sequence), at the MAV's heights (0.5 m above
+  the floor to 0.5 m below the ceiling), the heading sweeps +-20 deg around the room's long axis towards the far
+  end, pitch -15 deg +-6 deg (the floor is in view), roll +-3 deg. Unlike
   ``handheld``, whose heading drifts so the camera often faces a near wall, the views share an indoor layout
   (floor near at the bottom, the far wall in the middle), the monocular cue a depth network learns first.
 
@@ -21,9 +22,10 @@ Translation and rotation per frame are set separately: the path is resampled at 
 ``trans_per_frame`` (metres per rendered frame) and the orientation process is time-warped so that the median
 rotation between consecutive rendered frames is ``rot_per_frame`` (degrees). Every ``stride``-th rendered frame is
 kept, so kept frames move ~``stride`` times as much. Defaults give 18 cm and ~3 deg (handheld), 14 cm and
-~2.5 deg (mav), 18 cm and ~0.3 deg (driving), 18 cm and ~2 deg (walkthrough) per kept frame. At 128 px width that is a median translation parallax
-of ~5-6 px (enough depth signal for self-supervision; 3-8 cm per frame gave only 1-3 px and did not train) against
-~6 px (handheld) / ~0.6 px (driving) of rotation-induced pixel motion (see ``mi_lib.data.stats``).
+~2.5 deg (mav), 18 cm and ~0.3 deg (driving), 18 cm and ~2 deg (walkthrough) per kept frame. At 128 px width that
+is a median translation parallax of ~5-6 px (enough depth signal for self-supervision; 3-8 cm per frame gave only
+1-3 px and did not train) against ~6 px (handheld) / ~0.6 px (driving) of rotation-induced pixel motion (see
+``mi_lib.data.stats``).
 
 Collision-free by construction: positions follow a uniform cubic B-spline whose control points lie in the scene's
 clearing shrunk by ``margin``; a new control point is accepted only if the bounding box of its 4-point window
