@@ -12,7 +12,8 @@ import torch
 from .config import Config, config_from_dict, config_to_dict
 
 __all__ = ["atomic_save", "save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state", "build_model",
-           "load_model", "shipped_checkpoint", "load_pretrained", "export_checkpoint", "CheckpointError"]
+           "load_model", "shipped_checkpoint", "load_pretrained", "export_checkpoint", "CheckpointError",
+           "load_pose_state"]
 
 
 class CheckpointError(ValueError):
@@ -97,6 +98,17 @@ def load_state_strict(model, state: dict, path="checkpoint") -> None:
                                                             ("shape-mismatched", shapes)) if k]
         raise CheckpointError(f"{path} does not fit this model (wrong architecture or preset?): " + "; ".join(parts))
     model.load_state_dict(state)
+
+
+def load_pose_state(model, state: dict, path="checkpoint") -> None:
+    """Load only the pose network (the ``pose_net.*`` keys of a whole-model state dict) into ``model.pose_net``;
+    the depth network and scale net keep their weights. The pose networks must match (same encoder, same number of
+    residual heads); differing keys are named as in :func:`load_state_strict`."""
+    prefix = "pose_net."
+    sub = {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
+    if not sub:
+        raise CheckpointError(f"{path} holds no pose network (no '{prefix}*' keys)")
+    load_state_strict(model.pose_net, sub, path)
 
 
 def build_model(config: Config):

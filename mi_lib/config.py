@@ -75,6 +75,8 @@ class TrainConfig:
     keep_every: int = 0             # > 0: also keep out_dir/step_NNNNNN.pt every this many steps
     out_dir: str = "runs/default"
     init_from: str = ""             # checkpoint to initialise the weights from (fine-tuning, e.g. NYUv2 -> 7-Scenes)
+    init_pose_from: str = ""        # checkpoint whose pose network (pose_net.*) starts this run; the depth starts
+                                    # fresh (the two-stage CPU recipe, mi_lib/checkpoints/README.md)
     threads: int = 0                # torch.set_num_threads on CPU (0: leave as is)
 
 

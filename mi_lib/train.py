@@ -22,7 +22,8 @@ import yaml
 from tqdm.auto import tqdm
 
 from . import losses
-from .checkpoint import CheckpointError, build_model, load_checkpoint, load_state_strict, save_checkpoint, set_rng_state
+from .checkpoint import (CheckpointError, build_model, load_checkpoint, load_pose_state, load_state_strict,
+                         save_checkpoint, set_rng_state)
 from .config import Config, config_to_dict, resolve
 from .data.loader import EpochSampler, make_dataset, make_loader, to_device
 from .logging import MetricsLog
@@ -96,6 +97,8 @@ def train(cfg: Config, resume: bool = True, progress: bool = True, callback=None
     model = build_model(cfg).to(device)
     if tc.init_from:
         load_state_strict(model, load_checkpoint(tc.init_from)["model"], tc.init_from)
+    if tc.init_pose_from:
+        load_pose_state(model, load_checkpoint(tc.init_pose_from)["model"], tc.init_pose_from)
     pose_params = list(model.pose_net.parameters())
     ids = {id(q) for q in pose_params}
     optimizer = torch.optim.Adam([{"params": [q for q in model.parameters() if id(q) not in ids], "lr": tc.lr},

@@ -135,3 +135,37 @@ dist.destroy_process_group()
                        timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     assert "IDENTICAL 2" in r.stdout
+
+
+def _params(path, prefix, pose):
+    state = load_checkpoint(path)["model"]
+    return {k: v for k, v in state.items() if k.startswith(prefix) == pose and "running_" not in k
+            and "num_batches" not in k}
+
+
+def test_init_pose_from_copies_the_pose_network_only(tmp_path):
+    """train.init_pose_from: the pose net starts from the given run's, the depth side starts fresh (an lr of 1e-30
+    keeps the weights where they started, so the saved checkpoint shows the initialisation)."""
+    train(_cfg(tmp_path, "a", **{"train.max_steps": 2, "train.seed": 1}), progress=False)
+    src = tmp_path / "a" / "last.pt"
+    zero = {"train.max_steps": 1, "train.lr": 1e-30}
+    train(_cfg(tmp_path, "p", **zero, **{"train.init_pose_from": str(src)}), progress=False)
+    train(_cfg(tmp_path, "f", **zero), progress=False)
+    p, f = tmp_path / "p" / "last.pt", tmp_path / "f" / "last.pt"
+    for pose in (True, False):
+        got, fresh, trained = (_params(x, "pose_net.", pose) for x in (p, f, src))
+        assert set(got) == set(fresh) == set(trained) and got
+        same_as = trained if pose else fresh
+        assert all(torch.allclose(got[k], same_as[k], rtol=0, atol=1e-12) for k in got), pose
+    depth_a, depth_p = _params(src, "pose_net.", False), _params(p, "pose_net.", False)
+    assert any(not torch.allclose(depth_a[k], depth_p[k], rtol=0, atol=1e-6) for k in depth_a)  # not copied
+
+
+def test_init_pose_from_rejects_a_different_pose_network(tmp_path):
+    from mi_lib.checkpoint import CheckpointError, load_pose_state
+    train(_cfg(tmp_path, "a", preset="monodepth2", **{"train.max_steps": 1}), progress=False)
+    with pytest.raises(CheckpointError, match="does not fit"):  # monodepth2 has no residual pose head
+        train(_cfg(tmp_path, "b", **{"train.max_steps": 1, "train.init_pose_from": str(tmp_path / "a" / "last.pt")}),
+              progress=False)
+    with pytest.raises(CheckpointError, match="no pose network"):
+        load_pose_state(torch.nn.Module(), {"depth_net.w": torch.zeros(1)}, "x.pt")
