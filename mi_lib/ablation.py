@@ -1,8 +1,8 @@
 """The ablation (Tables 2 and 3): monodepth2 / df / rp / full trained on the same budget and data, evaluated alike.
 
 ``python -m mi_lib.ablation --out runs/ablation [--steps N]`` trains each preset with ``mi_lib.train`` (resumable:
-re-running continues unfinished rows), evaluates on the synthetic test split and prints a table shaped like the
-paper's, with the budget stated. ``--shipped`` evaluates the shipped checkpoints instead of training.
+re-running continues unfinished rows; with the config's ``train.pose_stage_steps`` each row is the two-stage
+recipe), evaluates on the synthetic test split and prints a table shaped like the paper's, with the budget stated. ``--shipped`` evaluates the shipped checkpoints instead of training.
 """
 from __future__ import annotations
 
@@ -83,7 +83,9 @@ def main(argv=None) -> int:
         else:
             rows = run_ablation(a.out, a.steps, config=a.config,
                                 presets=[s for s in a.presets.split(",") if s] or None, eval_samples=a.eval_samples)
-            budget = f"{a.steps or resolve(None, a.config).train.max_steps} steps per preset, config {a.config}"
+            tc = resolve(None, a.config).train
+            stage1 = f"{tc.pose_stage_steps} pose-stage + " if tc.pose_stage_steps else ""
+            budget = f"{stage1}{a.steps or tc.max_steps} steps per preset, config {a.config}"
     except (ValueError, FileNotFoundError, CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

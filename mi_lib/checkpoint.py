@@ -145,7 +145,8 @@ def load_pretrained(name: str = "full", map_location="cpu"):
 
 def export_checkpoint(src, dst_dir, command: str = "") -> Path:
     """Training checkpoint ``src`` -> a small shipped model ``dst_dir/model.pt`` (float16 weights, loaded back into
-    float32 parameters; config; step; no optimiser state), with the run's ``log.csv`` and ``config.yaml`` copied beside it and the command recorded."""
+    float32 parameters; config; step; no optimiser state), with the run's ``log.csv`` and ``config.yaml`` (and the
+    pose stage's log as ``log_stage1.csv``) copied beside it and the command recorded."""
     import shutil
     ckpt = load_checkpoint(src)
     dst = Path(dst_dir)
@@ -153,9 +154,10 @@ def export_checkpoint(src, dst_dir, command: str = "") -> Path:
     weights = {k: v.half() if v.is_floating_point() else v for k, v in ckpt["model"].items()}  # half the size
     atomic_save({"model": weights, "config": ckpt["config"], "epoch": ckpt["epoch"], "step": ckpt["step"],
                  "format": ckpt.get("format", "mi_lib-1")}, dst / "model.pt")
-    for name in ("log.csv", "config.yaml"):
-        if (Path(src).parent / name).is_file():
-            shutil.copyfile(Path(src).parent / name, dst / name)
+    run = Path(src).parent
+    for name, to in (("log.csv", "log.csv"), ("config.yaml", "config.yaml"), ("stage1/log.csv", "log_stage1.csv")):
+        if (run / name).is_file():  # stage1/: the pose stage of the two-stage recipe (train.pose_stage_steps)
+            shutil.copyfile(run / name, dst / to)
     if command:
         (dst / "command.txt").write_text(command.rstrip() + "\n")
     return dst / "model.pt"

@@ -77,6 +77,8 @@ class TrainConfig:
     init_from: str = ""             # checkpoint to initialise the weights from (fine-tuning, e.g. NYUv2 -> 7-Scenes)
     init_pose_from: str = ""        # checkpoint whose pose network (pose_net.*) starts this run; the depth starts
                                     # fresh (the two-stage CPU recipe, mi_lib/checkpoints/README.md)
+    pose_stage_steps: int = 0       # > 0: the two-stage recipe in one run: first train this many steps into
+                                    # out_dir/stage1 (same config), then start this run from its pose network
     threads: int = 0                # torch.set_num_threads on CPU (0: leave as is)
 
 

@@ -30,7 +30,8 @@ DEMO_CONFIG = "demo_synthetic"  # mi_lib/configs/demo_synthetic.yaml (the same r
 def run_demo(out_dir="runs/demo", minutes: float = 6.0, from_scratch: bool = False, preset: str = "full,tiny",
              eval_samples: int = 0, progress: bool = True) -> dict:
     out = Path(out_dir)
-    over = {"train.out_dir": str(out / "train"), "train.max_minutes": minutes, "train.max_steps": 0}
+    over = {"train.out_dir": str(out / "train"), "train.max_minutes": minutes, "train.max_steps": 0,
+            "train.pose_stage_steps": 0}  # one stage: the budget is the demo's minutes
     init = None
     over["train.threads"] = 0  # the demo has the machine to itself: all cores (the recipe's runs share it)
     if not from_scratch:

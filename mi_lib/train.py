@@ -13,6 +13,7 @@ import os
 import random
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -67,6 +68,15 @@ class NonFiniteLoss(RuntimeError):
     pass
 
 
+def pose_stage_config(cfg: Config) -> Config:
+    """Stage 1 of the two-stage recipe (``train.pose_stage_steps``): the same run, ``pose_stage_steps`` steps long,
+    in ``out_dir/stage1``. Its pose network starts stage 2, whose depth network starts fresh: that breaks the pose
+    trap in which the pose and the depth settle on a consistent but wrong pair (mi_lib/checkpoints/README.md)."""
+    tc = cfg.train
+    return replace(cfg, train=replace(tc, pose_stage_steps=0, max_steps=tc.pose_stage_steps,
+                                      out_dir=str(Path(tc.out_dir) / "stage1")))
+
+
 def train(cfg: Config, resume: bool = True, progress: bool = True, callback=None) -> dict:
     """Train ``cfg`` into ``cfg.train.out_dir`` (last.pt, config.yaml, log.csv). Returns a summary dict.
 
@@ -74,6 +84,13 @@ def train(cfg: Config, resume: bool = True, progress: bool = True, callback=None
     Resumes from ``out_dir/last.pt`` when present and ``resume``.
     """
     tc = cfg.train
+    if tc.pose_stage_steps > 0 and not (tc.init_pose_from or tc.init_from):
+        stage1 = pose_stage_config(cfg)
+        s1 = train(stage1, resume=resume, progress=progress, callback=callback)
+        if s1["stopped"] != "done":  # stopped early (Ctrl-C, time budget): re-run to continue
+            return s1
+        cfg = replace(cfg, train=replace(tc, init_pose_from=s1["checkpoint"]))
+        tc = cfg.train
     world, rank, local_rank = _dist_info()
     if world > 1 and not dist.is_initialized():
         dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")

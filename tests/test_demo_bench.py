@@ -31,13 +31,14 @@ def test_ablation_cli_trains_rows_on_one_budget_and_prints_the_table(tmp_path, c
     cfg = tmp_path / "small.yaml"
     cfg.write_text("base: demo_synthetic\n"
                    "data: {num_scenes: 1, frames_per_scene: 6, val_scenes: 1}\n"
-                   "train: {max_steps: 2, val_every: -1, log_every: 1}\n")
+                   "train: {max_steps: 2, pose_stage_steps: 1, val_every: -1, log_every: 1}\n")
     rc = ablation.main(["--config", str(cfg), "--presets", "monodepth2,full", "--out", str(tmp_path / "abl"),
                         "--eval-samples", "2"])
     out = capsys.readouterr().out
-    assert rc == 0 and "2 steps per preset" in out
+    assert rc == 0 and "1 pose-stage + 2 steps per preset" in out
     rows = json.loads((tmp_path / "abl" / "ablation.json").read_text())
     assert set(rows) == {"monodepth2", "full", "constant_depth"}
     for name in ("monodepth2", "full"):
         assert torch.load(tmp_path / "abl" / name / "last.pt", weights_only=True)["step"] == 2
+        assert torch.load(tmp_path / "abl" / name / "stage1" / "last.pt", weights_only=True)["step"] == 1
         assert f"{name:<16}" in out

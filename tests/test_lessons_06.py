@@ -26,6 +26,17 @@ def test_pair_layout(pair):
     assert pair["T_gt"].shape == (1, 4, 4) and pair["rot_gt_deg"] > 0
 
 
+def test_pairs_follow_the_requested_world():
+    """mode/stride reach the dataset: the walkthrough pair's GT pose is that world's, not the hand-held one's."""
+    from mi_lib.data.synthetic.dataset import SyntheticDataset
+    got = L.load_pairs(64, 96, indices=[3], num_scenes=2, frames_per_scene=4, mode="walkthrough", stride=1)[0]
+    ds = SyntheticDataset("test", num_scenes=2, frames_per_scene=4, height=64, width=96, frame_ids=(0, 1),
+                          mode="walkthrough", stride=1)
+    torch.testing.assert_close(got["T_gt"][0].float(), torch.as_tensor(ds[3][("T_gt", 1)]).float())
+    hand = L.load_pairs(64, 96, indices=[3], num_scenes=2, frames_per_scene=4)[0]
+    assert not torch.allclose(got["T_gt"], hand["T_gt"]) and not torch.equal(got["depth"], hand["depth"])
+
+
 def test_params():
     p = L.pose_net_params((16,))[16]
     assert p["total"] == p["shared encoder"] + p["initial head"] + p["residual head(s)"]

@@ -6,6 +6,7 @@ import sys
 
 import pytest
 import torch
+import yaml
 
 from mi_lib.checkpoint import load_checkpoint, load_model
 from mi_lib.config import resolve
@@ -159,6 +160,36 @@ def test_init_pose_from_copies_the_pose_network_only(tmp_path):
         assert all(torch.allclose(got[k], same_as[k], rtol=0, atol=1e-12) for k in got), pose
     depth_a, depth_p = _params(src, "pose_net.", False), _params(p, "pose_net.", False)
     assert any(not torch.allclose(depth_a[k], depth_p[k], rtol=0, atol=1e-6) for k in depth_a)  # not copied
+
+
+def test_pose_stage_steps_runs_both_stages_as_the_two_commands_do(tmp_path):
+    """train.pose_stage_steps=N in one run == a run of N steps, then a run with train.init_pose_from=<its last.pt>
+    (the two commands of mi_lib/checkpoints/README.md), weight for weight; re-running resumes without retraining."""
+    one = train(_cfg(tmp_path, "one", **{"train.max_steps": 2, "train.pose_stage_steps": 2}), progress=False)
+    train(_cfg(tmp_path, "s1", **{"train.max_steps": 2}), progress=False)
+    two = train(_cfg(tmp_path, "s2", **{"train.max_steps": 2,
+                                          "train.init_pose_from": str(tmp_path / "s1" / "last.pt")}), progress=False)
+    assert one["step"] == 2 and (tmp_path / "one" / "stage1" / "last.pt").is_file()
+    assert torch.load(tmp_path / "one" / "stage1" / "last.pt", weights_only=True)["step"] == 2
+    a, b = one["model"].state_dict(), two["model"].state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    s1 = _params(tmp_path / "s1" / "last.pt", "pose_net.", True)
+    assert any(not torch.equal(s1[k], a[k]) for k in s1)  # stage 2 trained the pose further
+    saved = yaml.safe_load((tmp_path / "one" / "config.yaml").read_text())["train"]
+    assert saved["init_pose_from"] == str(tmp_path / "one" / "stage1" / "last.pt")
+    again = train(_cfg(tmp_path, "one", **{"train.max_steps": 2, "train.pose_stage_steps": 2}), progress=False)
+    assert again["step"] == 2 and all(torch.equal(a[k], v) for k, v in again["model"].state_dict().items())
+    from mi_lib.checkpoint import export_checkpoint
+    export_checkpoint(one["checkpoint"], tmp_path / "exp")
+    assert (tmp_path / "exp" / "log_stage1.csv").read_text() == (tmp_path / "one" / "stage1" / "log.csv").read_text()
+    assert len(read_log(tmp_path / "exp" / "log.csv")) == len(read_log(tmp_path / "exp" / "log_stage1.csv")) == 2
+
+
+def test_pose_stage_stopped_early_does_not_start_stage_two(tmp_path):
+    cfg = _cfg(tmp_path, "one", **{"train.max_steps": 2, "train.pose_stage_steps": 3, "train.max_minutes": 1e-9})
+    s = train(cfg, progress=False)
+    assert s["stopped"] == "time budget" and s["checkpoint"] == str(tmp_path / "one" / "stage1" / "last.pt")
+    assert not (tmp_path / "one" / "last.pt").exists()
 
 
 def test_init_pose_from_rejects_a_different_pose_network(tmp_path):

@@ -118,7 +118,7 @@ def sigma_of_depth(depth, min_depth: float, max_depth: float):
 
 
 def load_rooms(height: int = 96, width: int = 128, num_frames: int = 4, split: str = "test", seed: int = 0,
-               candidates: int = 16, frame_step: int = 2) -> dict:
+               candidates: int = 16, frame_step: int = 2, mode: str = "handheld") -> dict:
     """Frames of the smallest and largest synthetic rooms: scenes 0 (bathroom, t = 0) and 1 (hall, t = 1) of ``split``.
 
     Of ``candidates`` kept frames ``frame_step`` apart along each room's hand-held trajectory, the ``num_frames``
@@ -130,7 +130,7 @@ def load_rooms(height: int = 96, width: int = 128, num_frames: int = 4, split: s
         raise ValueError(f"need 1 <= num_frames <= candidates; got {num_frames}, {candidates}")
     n = (candidates - 1) * frame_step + 1
     ds = SyntheticDataset(split, num_scenes=2, frames_per_scene=max(n, 2), height=height, width=width, seed=seed,
-                          frame_ids=(0,))
+                          frame_ids=(0,), mode=mode)
     rooms = {}
     for i, name in enumerate(ROOM_NAMES):
         ks = list(range(0, n, frame_step))

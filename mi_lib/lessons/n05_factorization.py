@@ -275,7 +275,7 @@ def draw_prob_head(center: float = 4.0, temperature: float = 1.0, tilt: float = 
 # ------------------------------------------------------------------------------------------- trained model
 @torch.no_grad()
 def scale_across_rooms(model, height: int, width: int, num_scenes: int = 6, frames: int = 4, split: str = "test",
-                       seed: int = 0, frame_step: int = 4) -> dict:
+                       seed: int = 0, frame_step: int = 4, mode: str = "handheld") -> dict:
     """The model's global scale S on ``frames`` frames of each of ``num_scenes`` rooms of the synthetic ``split``
     (sizes follow the schedule 0, 1, 0.5, 0.25, ...), next to each frame's GT depth statistics.
 
@@ -284,7 +284,7 @@ def scale_across_rooms(model, height: int, width: int, num_scenes: int = 6, fram
     _trunk(model)
     n = (frames - 1) * frame_step + 1
     ds = SyntheticDataset(split, num_scenes=num_scenes, frames_per_scene=max(n, 2), height=height, width=width,
-                          seed=seed, frame_ids=(0,))
+                          seed=seed, frame_ids=(0,), mode=mode)
     ims, deps, scene = [], [], []
     for i in range(num_scenes):
         for k in range(0, n, frame_step):

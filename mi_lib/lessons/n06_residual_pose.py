@@ -40,14 +40,15 @@ def pose_net_params(widths=(64, 16), num_residual: int = 1) -> dict:
 
 
 def load_pairs(height: int = 96, width: int = 128, indices=None, split: str = "test", num_scenes: int = 4,
-               frames_per_scene: int = 8, seed: int = 0) -> list:
-    """(target 0, source +1) pairs of the synthetic hand-held world, each a batch of one.
+               frames_per_scene: int = 8, seed: int = 0, mode: str = "handheld", stride: int | None = None) -> list:
+    """(target 0, source +1) pairs of the synthetic world (trajectory ``mode``, frames ``stride`` apart; the
+    hand-held world by default), each a batch of one.
 
     ``indices``: item indices of ``SyntheticDataset(split, ..., frame_ids=(0, 1))``; None = the single pair with the
     largest GT rotation. Each pair: {"target", "source": (1, 3, H, W), "depth": (1, 1, H, W) GT metres, "K",
     "inv_K": (1, 4, 4), "T_gt": (1, 4, 4) T_src_tgt, "later": (1,) bool, "index", "scene", "rot_gt_deg"}."""
     ds = SyntheticDataset(split, num_scenes=num_scenes, frames_per_scene=frames_per_scene, height=height, width=width,
-                          seed=seed, frame_ids=(0, 1))
+                          seed=seed, frame_ids=(0, 1), mode=mode, stride=stride)
     if indices is None:
         rots = []
         for i in range(len(ds)):

@@ -25,6 +25,8 @@ model:
   residual_zero_init: true
   pose_encoder: correlation
   pose_zero_init: false
+  pose_rot_scale: 0.01
+  pose_trans_scale: 0.01
   init_depth: 2.5
   v1_multiscale: true
   pose_width: 0
@@ -36,6 +38,7 @@ train:
   - 10
   lr_decay: 0.1
   pose_lr_mult: 1.0
+  warmup_steps: 0
   batch_size: 4
   tau: 0.001
   gamma: 0.05
@@ -52,8 +55,9 @@ train:
   val_every: 500
   ckpt_every: 250
   keep_every: 1000
-  out_dir: runs/ckpt3/rp
+  out_dir: runs/s2/rp
   init_from: ''
+  init_pose_from: runs/s1/rp/last.pt
   threads: 1
 data:
   name: synthetic
@@ -62,10 +66,11 @@ data:
   width: 96
   color_aug: true
   flip: true
-  mode: handheld
+  mode: walkthrough
   num_scenes: 32
   frames_per_scene: 40
   val_scenes: 4
+  val_frames_per_scene: 0
   cache: true
   extra:
     stride: 1
