@@ -2,7 +2,8 @@
 
 ``python -m mi_lib.ablation --out runs/ablation [--steps N]`` trains each preset with ``mi_lib.train`` (resumable:
 re-running continues unfinished rows; with the config's ``train.pose_stage_steps`` each row is the two-stage
-recipe), evaluates on the synthetic test split and prints a table shaped like the paper's, with the budget stated. ``--shipped`` evaluates the shipped checkpoints instead of training.
+recipe), evaluates on the synthetic test split and prints a table shaped like the paper's, with the budget stated.
+``--shipped`` evaluates the shipped checkpoints instead of training.
 """
 from __future__ import annotations
 

@@ -79,6 +79,7 @@ class TrainConfig:
                                     # fresh (the two-stage CPU recipe, mi_lib/checkpoints/README.md)
     pose_stage_steps: int = 0       # > 0: the two-stage recipe in one run: first train this many steps into
                                     # out_dir/stage1 (same config), then start this run from its pose network
+                                    # (max_minutes applies to each stage)
     threads: int = 0                # torch.set_num_threads on CPU (0: leave as is)
 
 

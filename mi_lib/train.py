@@ -88,7 +88,7 @@ def train(cfg: Config, resume: bool = True, progress: bool = True, callback=None
         stage1 = pose_stage_config(cfg)
         s1 = train(stage1, resume=resume, progress=progress, callback=callback)
         if s1["stopped"] != "done":  # stopped early (Ctrl-C, time budget): re-run to continue
-            return s1
+            return {**s1, "pose_stage": True}
         cfg = replace(cfg, train=replace(tc, init_pose_from=s1["checkpoint"]))
         tc = cfg.train
     world, rank, local_rank = _dist_info()
@@ -237,7 +237,9 @@ def main(argv=None) -> int:
             over.append(f"train.out_dir={a.out}")
         cfg = resolve(a.preset or ("full" if not a.config else None), a.config, over)
         summary = train(cfg, resume=not a.no_resume)
-        if a.export and summary["stopped"] != "interrupted":
+        if a.export and summary.get("pose_stage"):
+            print("the pose stage stopped early: nothing exported; re-run the command to continue", file=sys.stderr)
+        elif a.export and summary["stopped"] != "interrupted":
             from .checkpoint import export_checkpoint
             cmd = "python -m mi_lib.train " + " ".join(sys.argv[1:] if argv is None else argv)
             print(f"exported {export_checkpoint(summary['checkpoint'], a.export, cmd)}")

@@ -189,7 +189,15 @@ def test_pose_stage_stopped_early_does_not_start_stage_two(tmp_path):
     cfg = _cfg(tmp_path, "one", **{"train.max_steps": 2, "train.pose_stage_steps": 3, "train.max_minutes": 1e-9})
     s = train(cfg, progress=False)
     assert s["stopped"] == "time budget" and s["checkpoint"] == str(tmp_path / "one" / "stage1" / "last.pt")
-    assert not (tmp_path / "one" / "last.pt").exists()
+    assert s["pose_stage"] and not (tmp_path / "one" / "last.pt").exists()
+
+
+def test_cli_exports_nothing_when_the_pose_stage_stopped_early(tmp_path, capsys):
+    sets = [f"{k}={v}" for k, v in TINY.items()] + ["train.pose_stage_steps=3", "train.max_minutes=1e-9"]
+    rc = main(["--preset", "full", "--out", str(tmp_path / "run"), "--set", *sets, "--export", str(tmp_path / "exp")])
+    err = capsys.readouterr().err
+    assert rc == 0 and "pose stage stopped early" in err and not (tmp_path / "exp").exists()
+    assert (tmp_path / "run" / "stage1" / "last.pt").is_file()
 
 
 def test_init_pose_from_rejects_a_different_pose_network(tmp_path):
