@@ -86,7 +86,11 @@ def train(cfg: Config, resume: bool = True, progress: bool = True, callback=None
     tc = cfg.train
     if tc.pose_stage_steps > 0 and not (tc.init_pose_from or tc.init_from):
         stage1 = pose_stage_config(cfg)
-        s1 = train(stage1, resume=resume, progress=progress, callback=callback)
+        done = Path(stage1.train.out_dir) / "last.pt"
+        if resume and done.is_file() and load_checkpoint(done)["step"] >= stage1.train.max_steps:
+            s1 = {"stopped": "done", "checkpoint": str(done)}  # finished before: no second data build or load
+        else:
+            s1 = train(stage1, resume=resume, progress=progress, callback=callback)
         if s1["stopped"] != "done":  # stopped early (Ctrl-C, time budget): re-run to continue
             return {**s1, "pose_stage": True}
         cfg = replace(cfg, train=replace(tc, init_pose_from=s1["checkpoint"]))

@@ -177,7 +177,9 @@ def test_pose_stage_steps_runs_both_stages_as_the_two_commands_do(tmp_path):
     assert any(not torch.equal(s1[k], a[k]) for k in s1)  # stage 2 trained the pose further
     saved = yaml.safe_load((tmp_path / "one" / "config.yaml").read_text())["train"]
     assert saved["init_pose_from"] == str(tmp_path / "one" / "stage1" / "last.pt")
+    stamp = (tmp_path / "one" / "stage1" / "last.pt").stat().st_mtime_ns
     again = train(_cfg(tmp_path, "one", **{"train.max_steps": 2, "train.pose_stage_steps": 2}), progress=False)
+    assert (tmp_path / "one" / "stage1" / "last.pt").stat().st_mtime_ns == stamp  # finished stage 1 not re-run
     assert again["step"] == 2 and all(torch.equal(a[k], v) for k, v in again["model"].state_dict().items())
     from mi_lib.checkpoint import export_checkpoint
     export_checkpoint(one["checkpoint"], tmp_path / "exp")
