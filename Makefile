@@ -4,7 +4,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 NBVAL  := --nbval --nbval-current-env --nbval-sanitize-with notebooks/sanitize.cfg
 
-.PHONY: setup demo test unit lab bench notebooks clean
+.PHONY: setup demo test test-newcomer unit lab bench notebooks clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || python3 -m venv $(VENV)
@@ -18,9 +18,18 @@ setup: $(STAMP)
 demo: $(STAMP)
 	$(PY) -m mi_lib.demo
 
-## every test: unit tests and the notebooks (nbval)
+## every test: unit tests and the notebooks (nbval), then the notebooks as a user's clone sees them
 test: $(STAMP)
 	$(PY) -m pytest -q -p no:cacheprovider tests $(NBVAL) notebooks
+	$(MAKE) --no-print-directory test-newcomer
+
+## the newcomer check: the stored notebooks re-run from a copy outside the repository with the shared folder hidden
+## (MI_LIB_SHARED=none), so nothing beside the repository can reach a stored output (issue: a student's clone)
+test-newcomer: $(STAMP)
+	@d=$$(mktemp -d) && trap 'rm -rf "$$d"' EXIT && mkdir -p "$$d/clone" && cp -r notebooks "$$d/clone/" && \
+	  echo "newcomer check: notebooks from $$d/clone (nothing beside it), MI_LIB_SHARED=none" && \
+	  MI_LIB_SHARED=none $(abspath $(PY)) -m pytest -q -p no:cacheprovider --rootdir "$$d/clone" \
+	    --nbval --nbval-current-env --nbval-sanitize-with "$$d/clone/notebooks/sanitize.cfg" "$$d/clone/notebooks"
 
 unit: $(STAMP)
 	$(PY) -m pytest -q tests

@@ -35,6 +35,9 @@ class ModelConfig:
     scale_bins: int = 11            # bins linspace(0, d_max, scale_bins): 11 -> the integer bins 0..D_max of Eq. 11
     d_max: float = 10.0             # D_max, metres
     scale_dropout: float = 0.5
+    scale_fc_act: str = "relu"      # relu (the paper) | leaky (CPU recipe: no FC unit can die, mi_lib.scale_report)
+    rel_normalize: bool = False     # CPU recipe: relative depth / its geometric mean per image, so S is the image's
+                                    # geometric-mean depth and the decoder cannot absorb the scale (identifiable S)
     # Residual pose (Sec. 3.3): number of residual PoseNet blocks k (0 = Monodepth2's single PoseNet)
     num_residual: int = 1
     residual_zero_init: bool = True  # residual heads start at the identity pose

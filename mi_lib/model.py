@@ -6,6 +6,9 @@ Depth. The Monodepth2 depth decoder's sigmoid output sigma (B, 1, H_s, W_s) is t
 * factorized (Sec. 3.2): relative depth r = 1 / (1 + (1/rel_min - 1) sigma) in [rel_min, 1] and depth = S * r, with
   S (B, 1) metres the global scale of the image from the scale network. S is therefore the depth of the far point
   (sigma = 0) and depth >= rel_min * S.
+  With ``rel_normalize`` (a CPU-recipe switch) r is divided by its geometric mean over the image, so S is the
+  image's geometric-mean depth: otherwise the decoder can put the metres into r itself (r spans 100x) and leave S
+  a constant, which is what the first shipped models did (``python -m mi_lib.scale_report``).
 Pose. ``ResidualPoseNet`` (Sec. 3.3) gives the final ``T_src_tgt`` per source; the synthesized views used by the
 loss warp the original source once with that pose (Eq. 2, 4), for each scale's depth upsampled to full size
 (Monodepth2), or, with ``v1_multiscale``, the source at scale s with the depth at scale s (Monodepth v1).
@@ -52,7 +55,7 @@ class MonoIndoor(nn.Module):
         self.scale_net = None
         if cfg.depth_factorization:
             kw = dict(attention=cfg.scale_attention, head=cfg.scale_head, num_bins=cfg.scale_bins, d_max=cfg.d_max,
-                      dropout=cfg.scale_dropout)
+                      dropout=cfg.scale_dropout, fc_act=cfg.scale_fc_act)
             if cfg.scale_net == "regressor":  # on the shared depth-encoder features (econv5)
                 kw.update(in_channels=self.depth_encoder.num_ch_enc[-1], width_mult=cfg.width / 64)
             else:  # ScaleCNN / ScaleNet: own ResNet encoder on the image
@@ -72,6 +75,10 @@ class MonoIndoor(nn.Module):
         Returns sigma0.
         """
         c = self.config
+        if self.scale_net is not None and c.rel_normalize:  # depth = S x shape: start S itself at ``depth``
+            head = getattr(self.scale_net, "regressor", self.scale_net).head
+            head.init_scale(depth)
+            return 0.5  # the decoder's sigmoid keeps its start (any constant map is normalised to 1)
         if self.scale_net is not None:
             lo, hi, d = c.rel_min, 1.0, depth / (c.d_max / 2)
         else:
@@ -89,6 +96,8 @@ class MonoIndoor(nn.Module):
         if scale is None:
             return disp_to_depth(disp, self.config.min_depth, self.config.max_depth)[1]
         rel = disp_to_depth(disp, self.config.rel_min, 1.0)[1]  # (N, 1, H, W) in [rel_min, 1]
+        if self.config.rel_normalize:  # geometric mean 1 per image: S carries the whole scale
+            rel = rel / rel.log().mean(dim=(1, 2, 3), keepdim=True).exp()
         return scale.clamp_min(1e-3).view(-1, 1, 1, 1) * rel  # the bins start at 0: keep depth > 0
 
     def depth_forward(self, images: torch.Tensor) -> dict:

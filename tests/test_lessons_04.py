@@ -78,8 +78,33 @@ def test_room_histograms_and_predictions(rooms):
     preds = L.predict_rooms(model, rooms)
     for name, p in preds.items():
         assert p["pred"].shape == rooms[name]["depths"].shape and np.isfinite(p["abs_rel_median"])
+        assert p["abs_rel_constant"] > 0 and p["median_pred"] > 0
+    assert L.prediction_spread(preds) >= 0
     for frame in (0, 1, 99, -5):
         _check(L.draw_prediction(rooms, preds, frame))
+
+
+def test_prediction_spread():
+    same = {"a": {"pred": torch.full((2, 1, 4, 6), 5.0)}, "b": {"pred": torch.full((1, 1, 4, 6), 5.0)}}
+    assert L.prediction_spread(same) == pytest.approx(0.0)
+    same["b"]["pred"] = torch.full((1, 1, 4, 6), 6.0)  # mean 16/3: 6 is 12.5 % above it
+    assert L.prediction_spread(same) == pytest.approx(0.125)
+
+
+def test_shared_depth_range_keeps_an_out_of_range_prediction_visible(rooms):
+    """The bug of the stored notebook: the prediction was coloured on the GT's range only, so a bathroom prediction
+    entirely farther than the GT came out solid black. The shared range covers both maps."""
+    gt = rooms["bathroom"]["depths"][0, 0].numpy()
+    far = torch.from_numpy(3.0 * gt.max() + np.linspace(0.0, 1.0, gt.size).reshape(gt.shape)).float()
+    lo, hi = L.shared_depth_range(gt, far.numpy())
+    assert lo <= np.percentile(gt[gt > 0], 2) and hi >= np.percentile(far.numpy(), 98)
+    assert L.shared_depth_range(np.zeros((2, 2))) == (0.0, 1.0)
+    preds = {name: {"pred": far.expand_as(r["depths"]).clone(), "abs_rel_raw": 1.0, "abs_rel_median": 0.1}
+             for name, r in rooms.items()}
+    fig = L.draw_prediction(rooms, preds, 0)
+    panel = np.asarray(fig.axes[1].images[0].get_array(), dtype=float)  # row "bathroom", column "prediction"
+    plt.close(fig)
+    assert panel.max() > 40 and len(np.unique(panel.reshape(-1, 3), axis=0)) > 10  # not one solid (black) colour
 
 
 def test_figure_widget_draws_into_image_and_redraws():

@@ -80,6 +80,59 @@ def test_pose_sequences_and_trajectories(models):
     assert compute_ate(g, p) == pytest.approx(res["ate"], rel=1e-6, abs=1e-9)
     _drawn(L.draw_trajectories({"full": models["full"]}, seqs[0]))
     _drawn(L.draw_trajectories({}, seqs[0]))
+    two = L.pose_sequences(cfg, num_scenes=2, frames=3)
+    fig = L.draw_trajectories(models, two, figsize=(8, 4))  # one panel per sequence, as evaluate_poses averages
+    assert len(fig.axes) == 2 and fig.get_size_inches().tolist() == [8, 4]
+    _drawn(fig)
+    with pytest.raises(ValueError):
+        L.draw_trajectories(models, [])
+
+
+def test_pose_sequences_use_the_configs_trajectory_parameters():
+    """The odometry runs at the motion per frame the model trained on (cfg.data.extra, e.g. the recipe's stride 1),
+    not at the trajectory mode's default stride (2, twice the motion)."""
+    def step(stride):
+        cfg = resolve("full,tiny", None, {**OVER, "data.mode": "walkthrough", "data.extra": {"stride": stride}})
+        seq = L.pose_sequences(cfg, num_scenes=1, frames=4)[0]
+        return np.mean([float(s[("T_gt", 1)][:3, 3].norm()) for s in seq])
+    assert step(2) == pytest.approx(2 * step(1), rel=0.1)
+
+
+def _write_log(path, rows):
+    from mi_lib.logging import MetricsLog
+    log = MetricsLog(path)
+    for r in rows:
+        log.write(**r)
+
+
+def test_train_log_series(tmp_path):
+    rows = [{"step": st, "epoch": 0, "split": "train", "loss": 1.0, "automask_frac": 0.5} for st in (25, 50, 75)]
+    rows.append({"step": 50, "split": "val", "val_abs_rel": 0.2})
+    # a resumed run (checkpoint at 50) logs 75 again: the later row wins, and the run goes on to 100
+    rows += [{"step": 75, "epoch": 0, "split": "train", "loss": 1.0, "automask_frac": 0.2},
+             {"step": 100, "epoch": 0, "split": "train", "loss": 1.0, "automask_frac": 0.1}]
+    _write_log(tmp_path / "log.csv", rows)
+    s = L.train_log_series(tmp_path / "log.csv", ("automask_frac", "loss"))
+    assert s["step"].tolist() == [25, 50, 75, 100]
+    assert s["automask_frac"].tolist() == [0.5, 0.5, 0.2, 0.1] and s["loss"].tolist() == [1.0] * 4
+    with pytest.raises(ValueError, match="val_abs_rel"):
+        L.train_log_series(tmp_path / "log.csv", ("val_abs_rel",))  # a val column: not in the train rows
+    _write_log(tmp_path / "val.csv", [{"step": 50, "split": "val", "val_abs_rel": 0.2}])
+    with pytest.raises(ValueError, match="no train rows"):
+        L.train_log_series(tmp_path / "val.csv")
+    fig = L.draw_log_series({"a": s, "b": s}, dashed=("b",), ylabel="share", title="t", figsize=(6, 3))
+    assert fig.get_size_inches().tolist() == [6, 3]
+    assert [l.get_linestyle() for l in fig.axes[0].lines] == ["-", "--"]
+    assert "step 100: 0.10" in fig.axes[0].get_legend().get_texts()[0].get_text()
+    _drawn(fig)
+
+
+def test_train_log_series_reads_the_shipped_stage1_logs():
+    from mi_lib.checkpoint import shipped_checkpoint
+    for name in ("monodepth2", "full"):  # full's stage 1 was stopped at step 2250 and resumed from step 2000
+        s = L.train_log_series(shipped_checkpoint(name).parent / "log_stage1.csv")
+        assert s["step"][-1] == 3000 and (np.diff(s["step"]) == 25).all()
+        assert ((s["automask_frac"] >= 0) & (s["automask_frac"] <= 1)).all()
 
 
 def test_depth_structure_and_verdict(models, test_set):

@@ -20,8 +20,9 @@ from mi_lib.data.sequence import Sequence  # noqa: E402
 from mi_lib.data.synthetic import SyntheticDataset  # noqa: E402
 from mi_lib.lessons import n09_real_data as L  # noqa: E402
 
-REAL = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "..", "shared", "data", "real")
-TUM = os.path.join(REAL, "tum_fr1_xyz")
+from mi_lib.data.samples import embedded_clip, shared_root  # noqa: E402
+
+TUM = str(embedded_clip("tum_fr1_xyz"))  # the clip shipped in the package: always present
 
 
 def _drawn(fig):
@@ -86,11 +87,15 @@ def test_real_depth_eval(synth_seq):
     _drawn(L.draw_real_prediction(r, depth, "untrained"))
 
 
-@pytest.mark.skipif(not os.path.isdir(TUM), reason="shared/data/real/tum_fr1_xyz not present")
+@pytest.mark.skipif(shared_root() is None, reason="shared/ not present (or hidden by MI_LIB_SHARED=none)")
+def test_real_sources_lists_the_shared_samples():
+    found = L.real_sources(shared_root() / "data" / "real")
+    assert "tum_fr1_xyz" in found and set(found) <= set(L.REAL_SOURCES)
+
+
 def test_real_tum_warp():
     from mi_lib.data import tum
     seq = tum.load_sequence(TUM)
-    assert "tum_fr1_xyz" in L.real_sources(REAL)
     r = L.gt_warp(L.tum_pair(seq, 0, 3, 256, 320))
     assert r["warp"] < r["identity"]
     _drawn(L.draw_gt_warp(seq, 15, 5, 256, 320))
@@ -118,8 +123,7 @@ def test_clip_training_on_a_tum_fixture(tmp_path):
     assert res["constant_depth"]["abs_rel"] == pytest.approx(0.0, abs=1e-6)  # the fixture's GT is flat (1 m)
 
 
-@pytest.mark.skipif(not os.path.isdir(TUM), reason="shared/data/real/tum_fr1_xyz not present")
-def test_clip_training_on_the_real_sample(tmp_path, capsys):
+def test_clip_training_on_the_real_clip(tmp_path, capsys):
     from mi_lib.data import tum
     run, res = _clip_run(TUM, tmp_path, [0, -2, 2])
     seq = tum.load_sequence(TUM)

@@ -9,11 +9,13 @@ import numpy as np
 import pytest
 
 from mi_lib.data import io
+from mi_lib.data.samples import real_sample, shared_root
 from mi_lib.data.registry import PAPER_ROWS, PAPER_TABLES, get_protocol
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-PAPER = os.path.join(os.path.dirname(ROOT), "shared", "paper", "monoindoor_iccv2021.tex")
-EUROC = os.path.join(os.path.dirname(ROOT), "shared", "data", "real", "euroc_v1_01_micro")
+_SHARED = shared_root()  # None when absent or hidden (MI_LIB_SHARED=none)
+PAPER = os.path.join(str(_SHARED), "paper", "monoindoor_iccv2021.tex") if _SHARED else "/nonexistent"
+EUROC = str(real_sample("euroc_v1_01_micro") or "/nonexistent")
 
 
 def random_trajectory(n=40, seed=0):

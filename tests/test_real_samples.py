@@ -16,17 +16,14 @@ import torch
 
 from mi_lib.data import io, nyu
 from mi_lib.data.common import make_sample
+from mi_lib.data.samples import real_sample
 from mi_lib.geometry import warp
 
-REAL = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "shared", "data",
-                    "real")
-
-
 def sample_dir(name):
-    path = os.path.join(REAL, name)
-    if not os.path.isdir(path):
-        pytest.skip(f"shared real sample {path} not present")
-    return path
+    path = real_sample(name)  # honours MI_LIB_SHARED (none = hidden, as on a user's clone)
+    if path is None:
+        pytest.skip(f"shared real sample {name} not present")
+    return str(path)
 
 
 def photometric(tgt, src, depth, T, K):

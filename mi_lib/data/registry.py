@@ -14,6 +14,8 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
+from .samples import resolve_root
+
 __all__ = ["DATASETS", "EvalProtocol", "get_protocol", "get_dataset", "default_root", "PAPER_ROWS", "PAPER_TABLES"]
 
 DATASETS = ("synthetic", "nyu", "euroc", "7scenes", "tum", "folder")
@@ -74,13 +76,15 @@ def default_root(name: str) -> str:
 def get_dataset(name: str, root=None, split: str = "train", height: int | None = None, width: int | None = None,
                 frame_ids=None, **kw):
     """Dataset for ``--data name``. ``kw`` goes to the class (num_scales, color_aug, flip, seed, sequences,
-    scenes, intrinsics, ...); "folder" needs ``root`` (a video or image folder) and ``intrinsics``."""
+    scenes, intrinsics, ...); "folder" needs ``root`` (a video or image folder) and ``intrinsics``. ``root`` may be
+    ``embedded:<name>``, a clip shipped in the package (:mod:`mi_lib.data.samples`)."""
     if name not in DATASETS:
         raise ValueError(f"unknown dataset {name!r}; expected one of {', '.join(DATASETS)}")
     if split not in ("train", "val", "test", "odometry"):
         raise ValueError(f"unknown split {split!r}; expected train, val, test (or odometry for euroc)")
     h0, w0 = _SIZES[name]
     height, width = height or h0, width or w0
+    root = resolve_root(root)  # "embedded:<name>" -> the clip shipped in the package
     if name == "synthetic":
         from .synthetic import SyntheticDataset
         return SyntheticDataset(split=split, height=height, width=width, frame_ids=frame_ids or (0, -1, 1), **kw)

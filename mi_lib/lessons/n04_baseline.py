@@ -5,8 +5,11 @@
 * :func:`sigma_of_depth`: the inverse of Eq. 8 (which sigmoid value a depth needs under a fixed [min, max] range).
 * :func:`load_rooms`: frames of the smallest (bathroom) and largest (hall) synthetic test rooms with GT depth.
 * :func:`room_stats`, :func:`wasted_fraction`: depth statistics per room and how much of the fixed prior it wastes.
+* :func:`predict_rooms`: a trained model's depth and errors per room (with the constant-depth reference),
+  :func:`prediction_spread`: how much its prediction changes from image to image, :func:`centre_to_border`.
 * Figures: :func:`draw_disp_to_depth` (widget: min/max depth), :func:`draw_room_histograms`,
-  :func:`draw_multiscale`, :func:`draw_prediction` (widget: frame); :func:`figure_widget` turns any ``draw_*``
+  :func:`draw_multiscale`, :func:`draw_prediction` (widget: frame; colour range from :func:`shared_depth_range`);
+  :func:`figure_widget` turns any ``draw_*``
   function into an interactive figure driven by ``ipywidgets.interactive_output`` (also used by notebooks 05, 06).
 
 Presentation code only: every computation calls ``mi_lib`` (``geometry.disp_to_depth``, the networks, the model).
@@ -27,7 +30,7 @@ from ..viz import colorize_depth
 
 __all__ = ["figure_png", "figure_widget", "network_shapes", "format_shapes", "parameter_counts", "sigma_of_depth",
            "load_rooms", "room_stats", "wasted_fraction", "draw_disp_to_depth", "draw_room_histograms", "draw_multiscale", "predict_rooms",
-           "draw_prediction", "ROOM_NAMES"]
+           "prediction_spread", "centre_to_border", "shared_depth_range", "draw_prediction", "ROOM_NAMES"]
 
 ROOM_NAMES = ("bathroom", "hall")  # synthetic test scenes 0 (size t = 0) and 1 (t = 1)
 _COLORS = {"bathroom": "tab:blue", "hall": "tab:orange"}
@@ -274,24 +277,64 @@ def predict_rooms(model, rooms: dict) -> dict:
     synthetic protocol's caps, ``evaluate.protocol_for("synthetic")``).
 
     Returns {room: {"pred": (F, 1, H, W) metres, "abs_rel_raw" (no scaling), "abs_rel_median" (per-image median
-    scaling, the usual monocular protocol), "ratio" (mean median ratio GT / prediction)}}."""
+    scaling, the usual monocular protocol), "abs_rel_constant" (a constant depth, median scaled: the reference of
+    ``evaluate.evaluate_depth_model``), "ratio" (mean median ratio GT / prediction), "median_pred" (median predicted
+    depth, metres)}}."""
     proto = protocol_for("synthetic")
     out = {}
     for name, r in rooms.items():
         pred = model.predict_depth(r["images"])
-        raw, med, ratios = [], [], []
+        raw, med, const, ratios = [], [], [], []
         for g, q in zip(r["depths"], pred):
             raw.append(evaluate_depth(g, q, proto.min_depth, proto.max_depth, median_scaling=False)[0]["abs_rel"])
             e, ratio = evaluate_depth(g, q, proto.min_depth, proto.max_depth, median_scaling=True)
-            med.append(e["abs_rel"]), ratios.append(ratio)
+            c = evaluate_depth(g, torch.ones_like(q), proto.min_depth, proto.max_depth, median_scaling=True)[0]
+            med.append(e["abs_rel"]), const.append(c["abs_rel"]), ratios.append(ratio)
         out[name] = {"pred": pred, "abs_rel_raw": float(np.mean(raw)), "abs_rel_median": float(np.mean(med)),
-                     "ratio": float(np.mean(ratios))}
+                     "abs_rel_constant": float(np.mean(const)), "ratio": float(np.mean(ratios)),
+                     "median_pred": float(pred.median())}
     return out
 
 
+def prediction_spread(preds: dict) -> float:
+    """Largest relative deviation max |pred - mean| / mean of any frame's predicted depth from the mean prediction
+    over all frames of all rooms (``predict_rooms`` output). 0 = the model puts out the same map for every image."""
+    allp = torch.cat([p["pred"] for p in preds.values()]).double()
+    mean = allp.mean(0, keepdim=True)
+    return float(((allp - mean).abs() / mean.clamp_min(1e-6)).max())
+
+
+def centre_to_border(depth) -> float:
+    """Mean depth of the central window (the middle quarter of the rows and of the columns) over the mean depth on
+    the image border (first and last row and column), of an (..., H, W) map: > 1 = farther in the middle."""
+    d = torch.as_tensor(depth, dtype=torch.float64)
+    d = d.reshape(-1, *d.shape[-2:]).mean(0)
+    h, w = d.shape
+    centre = d[3 * h // 8:h - 3 * h // 8, 3 * w // 8:w - 3 * w // 8].mean()
+    border = torch.cat([d[0], d[-1], d[1:-1, 0], d[1:-1, -1]]).mean()
+    return float(centre / border)
+
+
+def shared_depth_range(*depths, q=(2, 98)) -> tuple:
+    """One colour range (lo, hi) in metres for several depth maps: the lowest ``q[0]``-th and the highest ``q[1]``-th
+    percentile of their valid (> 0) values. Each map's bulk then lies inside it, so a prediction far outside the GT's
+    range is not clipped to one solid colour (with ``viz.colorize_depth``, everything beyond ``vmax`` is black)."""
+    los, his = [], []
+    for d in depths:
+        d = _valid(d)
+        if d.size:
+            lo, hi = np.percentile(d, q)
+            los.append(lo), his.append(hi)
+    if not los:
+        return 0.0, 1.0
+    lo, hi = float(min(los)), float(max(his))
+    return lo, max(hi, lo + 1e-3)
+
+
 def draw_prediction(rooms: dict, preds: dict, frame: int = 0, figsize=(12, 5.2)):
-    """Widget callback: per room (rows) image, predicted depth, GT depth (same metric colour scale per row) and the
-    predicted / GT depth histograms, for frame ``frame``."""
+    """Widget callback: per room (rows) image, predicted depth, GT depth (one metric colour scale per row,
+    :func:`shared_depth_range` of both; given in the image's title) and the predicted / GT depth histograms, for
+    frame ``frame``."""
     import matplotlib.pyplot as plt
     names = list(rooms)
     fig, axes = plt.subplots(len(names), 4, figsize=figsize, squeeze=False)
@@ -299,9 +342,9 @@ def draw_prediction(rooms: dict, preds: dict, frame: int = 0, figsize=(12, 5.2))
         r, p = rooms[name], preds[name]
         f = int(np.clip(frame, 0, len(r["images"]) - 1))
         gt, pred = r["depths"][f, 0].numpy(), p["pred"][f, 0].numpy()
-        lo, hi = np.percentile(gt[gt > 0], [2, 98])
+        lo, hi = shared_depth_range(gt, pred)
         row[0].imshow(r["images"][f].permute(1, 2, 0).numpy())
-        row[0].set_title(f"{name}, frame {f}", fontsize=9)
+        row[0].set_title(f"{name}, frame {f}\ncolour scale {lo:.2f}-{hi:.2f} m (near = bright)", fontsize=9)
         row[1].imshow(colorize_depth(pred, lo, hi))
         row[1].set_title(f"prediction {pred.min():.2f}-{pred.max():.2f} m", fontsize=9)
         row[2].imshow(colorize_depth(gt, lo, hi))

@@ -9,6 +9,8 @@
   (a collapsed, constant map scores like the constant-depth reference) and a worded comparison with that reference.
 * :func:`pose_sequences`, :func:`trajectories`, :func:`draw_trajectories` - frame-to-frame odometry of short synthetic
   test sequences (frame ids (0, 1)), chained as :func:`mi_lib.evaluate.evaluate_poses` chains them, Sim(3)-aligned.
+* :func:`train_log_series`, :func:`draw_log_series` - a training log's per-step curves (e.g. the auto-mask share of
+  the shipped checkpoints' pose stage, ``log_stage1.csv``).
 
 Figures are created with pyplot and returned; nothing is shown or saved here.
 """
@@ -25,7 +27,7 @@ from .n07_training import widget_callback
 
 __all__ = ["median_scaling_example", "draw_median_scaling", "predict_scaled", "draw_comparison", "comparison_widget",
            "depth_structure", "versus_constant", "pose_sequences", "trajectories", "draw_trajectories",
-           "widget_callback"]
+           "train_log_series", "draw_log_series", "widget_callback"]
 
 
 # ------------------------------------------------------------------------------------------- median scaling
@@ -154,10 +156,12 @@ def versus_constant(abs_rel: float, constant_abs_rel: float, name: str = "model"
 # ---------------------------------------------------------------------------------------------- odometry
 def pose_sequences(cfg, num_scenes: int = 2, frames: int = 12, split: str = "test") -> list:
     """Short synthetic sequences for :func:`mi_lib.evaluate.evaluate_poses`: per scene, the list of consecutive
-    samples with frame ids (0, 1) (sample j's target is frame j), at the model's resolution and trajectory mode."""
+    samples with frame ids (0, 1) (sample j's target is frame j), at the model's resolution, trajectory mode and
+    trajectory parameters (``cfg.data.extra``, e.g. the recipe's ``stride: 1``: the motion per frame it trained on)."""
     from ..data.synthetic import SyntheticDataset
     ds = SyntheticDataset(split=split, num_scenes=num_scenes, frames_per_scene=frames, height=cfg.data.height,
-                          width=cfg.data.width, mode=cfg.data.mode, frame_ids=(0, 1), seed=cfg.train.seed)
+                          width=cfg.data.width, mode=cfg.data.mode, frame_ids=(0, 1), seed=cfg.train.seed,
+                          **dict(cfg.data.extra or {}))
     n = ds.targets_per_scene
     return [[ds[i * n + j] for j in range(n)] for i in range(num_scenes)]
 
@@ -177,25 +181,79 @@ def trajectories(model, seq) -> tuple[np.ndarray, np.ndarray]:
     return relative_poses_to_trajectory(rel_gt), relative_poses_to_trajectory(rel_pred)
 
 
-def draw_trajectories(models: dict, seq, figsize=(5.5, 4.5)):
-    """Top view (x, z) of the GT camera path and each model's Sim(3)-aligned predicted path, ATE in the legend."""
+def draw_trajectories(models: dict, seqs, figsize=None):
+    """Top view (x, z) of the GT camera path and each model's Sim(3)-aligned predicted path, one panel per sequence.
+
+    ``seqs``: one sequence (a list of samples) or a list of them. Each legend gives that sequence's ATE, computed
+    as :func:`mi_lib.evaluate.evaluate_poses` computes it (whose table prints the mean over the sequences). A model
+    keeps its colour in every panel (C1, C2, ... in the order of ``models``).
+    """
+    import matplotlib.pyplot as plt
+    if seqs and isinstance(seqs[0], dict):
+        seqs = [seqs]
+    if not seqs:
+        raise ValueError("draw_trajectories: no sequence")
+    fig, axes = plt.subplots(1, len(seqs), figsize=figsize or (4.2 * len(seqs), 4.0), squeeze=False)
+    for ax, seq in zip(axes[0], seqs):
+        g = relative_poses_to_trajectory([s[("T_gt", 1)].double().numpy() for s in seq])[:, :3, 3]  # (N+1, 3)
+        ax.plot(g[:, 0], g[:, 2], marker="o", ms=3, color="k", label="ground truth")
+        ax.plot(g[0, 0], g[0, 2], "k*", ms=10)
+        for k, (name, model) in enumerate(models.items()):
+            _, pred = trajectories(model, seq)
+            p = pred[:, :3, 3]
+            R, t, sc = umeyama_alignment(p.T, g.T, with_scale=True)
+            a = (sc * (R @ p.T)).T + t
+            ate = float(np.sqrt(np.mean(np.sum((a - g) ** 2, axis=1))))
+            ax.plot(a[:, 0], a[:, 2], marker=".", color=f"C{k + 1}", label=f"{name} (ATE {ate * 100:.1f} cm)")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("z (m)")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+        scene = seq[0].get("scene", "") if seq else ""
+        ax.set_title(f"{scene + ': ' if scene else ''}{len(seq)} steps, Sim(3)-aligned", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+# ------------------------------------------------------------------------------------------- training logs
+def train_log_series(path, columns=("automask_frac",)) -> dict:
+    """The ``split == "train"`` rows of a training log CSV (:func:`mi_lib.logging.read_log`) as arrays.
+
+    Returns {"step": (N,) int array, column: (N,) float array for each of ``columns``}, sorted by step. A resumed
+    run logs the steps between its last checkpoint and the stop twice; the later row of a step replaces the
+    earlier, as the resumed run replaced those weights. Raises ValueError if a column is missing or no train row.
+    """
+    from ..logging import read_log
+    by_step = {}
+    for r in read_log(path):
+        if r.get("split") == "train" and "step" in r:
+            by_step[int(r["step"])] = r  # a later row of the same step wins
+    if not by_step:
+        raise ValueError(f"{path}: no train rows")
+    steps = sorted(by_step)
+    out = {"step": np.array(steps, dtype=int)}
+    for c in columns:
+        missing = [st for st in steps if c not in by_step[st]]
+        if missing:
+            raise ValueError(f"{path}: column {c!r} missing at step(s) {missing[:5]}")
+        out[c] = np.array([float(by_step[st][c]) for st in steps])
+    return out
+
+
+def draw_log_series(series: dict, column: str = "automask_frac", dashed=(), ylabel=None, title="", figsize=(7, 3.5)):
+    """One line per run of ``series`` ({name: :func:`train_log_series` output}) of ``column`` against the step;
+    runs named in ``dashed`` are drawn dashed. Each label gives the final value."""
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=figsize)
-    g = relative_poses_to_trajectory([s[("T_gt", 1)].double().numpy() for s in seq])[:, :3, 3]  # (N+1, 3)
-    ax.plot(g[:, 0], g[:, 2], marker="o", ms=3, color="k", label="ground truth")
-    ax.plot(g[0, 0], g[0, 2], "k*", ms=10)
-    for k, (name, model) in enumerate(models.items()):
-        _, pred = trajectories(model, seq)
-        p = pred[:, :3, 3]
-        R, t, sc = umeyama_alignment(p.T, g.T, with_scale=True)
-        a = (sc * (R @ p.T)).T + t
-        ate = float(np.sqrt(np.mean(np.sum((a - g) ** 2, axis=1))))
-        ax.plot(a[:, 0], a[:, 2], marker=".", color=f"C{k + 1}", label=f"{name} (ATE {ate * 100:.1f} cm)")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("z (m)")
-    ax.set_aspect("equal", adjustable="datalim")
+    for k, (name, s) in enumerate(series.items()):
+        ax.plot(s["step"], s[column], color=f"C{k + 1}", lw=1.2, ls="--" if name in dashed else "-",
+                label=f"{name} (step {int(s['step'][-1])}: {s[column][-1]:.2f})")
+    ax.set_xlabel("step")
+    ax.set_ylabel(ylabel or column)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    ax.set_title(f"{len(seq)} frame-to-frame steps, Sim(3)-aligned (top view)", fontsize=9)
+    if title:
+        ax.set_title(title, fontsize=9)
     fig.tight_layout()
     return fig

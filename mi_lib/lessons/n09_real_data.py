@@ -30,7 +30,7 @@ __all__ = ["protocol_table", "experiment_table", "seven_scenes_table", "real_sou
            "draw_gt_warp", "gt_warp_widget", "real_depth_eval", "draw_real_prediction", "versus_constant",
            "clip_config", "evaluate_clip", "draw_clip_frame", "clip_frame_widget", "LiveLossCurve", "REAL_SOURCES"]
 
-#: sample folders of real frames shipped beside the project (shared/data/real), with what they hold
+#: sample folders of real frames beside the project (shared/data/real; development and CI only), with what they hold
 REAL_SOURCES = {"tum_fr1_xyz": "TUM RGB-D freiburg1_xyz, 16 frames, Kinect depth + mocap poses",
                 "7scenes_redkitchen": "7-Scenes redkitchen, 20 frames, Kinect depth + KinectFusion poses",
                 "nyu_raw_slambook2_dining": "NYUv2-style dining room, 5 frames with poses (slambook2)",
@@ -90,9 +90,10 @@ def real_sources(root) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------- GT warp
-def tum_pair(seq, target: int, source: int, height: int = 480, width: int = 640) -> dict:
+def tum_pair(seq, target: int, source: int, height: int = 256, width: int = 320) -> dict:
     """Frames ``target`` (id 0) and ``source`` (id 1) of a loaded TUM :class:`~mi_lib.data.sequence.Sequence` as a
-    sample (:func:`mi_lib.data.common.make_sample`): ("color", f, 0), ("K", 0), "depth_gt" (target), ("T_gt", 1)."""
+    sample (:func:`mi_lib.data.common.make_sample`) at ``height`` x ``width`` (multiples of 32; K scaled to match):
+    ("color", f, 0), ("K", 0), "depth_gt" (target), ("T_gt", 1)."""
     from ..data.io import read_rgb
     n = len(seq)
     if not (0 <= target < n and 0 <= source < n):
@@ -131,7 +132,7 @@ def gt_warp(sample: dict, alpha: float = 0.85) -> dict:
             "identity_l1": float(l1_id[mask].mean()), "warp_l1": float(l1_w[mask].mean())}
 
 
-def draw_gt_warp(seq, target: int = 0, offset: int = 5, height: int = 480, width: int = 640, figsize=(13, 5.2)):
+def draw_gt_warp(seq, target: int = 0, offset: int = 5, height: int = 256, width: int = 320, figsize=(13, 5.2)):
     """Target, source, GT-warped source, and the photometric error maps without / with the warp."""
     import matplotlib.pyplot as plt
     source = int(np.clip(target + offset, 0, len(seq) - 1))
@@ -160,7 +161,7 @@ def draw_gt_warp(seq, target: int = 0, offset: int = 5, height: int = 480, width
     return fig
 
 
-def gt_warp_widget(seq, height: int = 480, width: int = 640):
+def gt_warp_widget(seq, height: int = 256, width: int = 320):
     """Callback ``f(target, offset)`` over :func:`draw_gt_warp` for ``ipywidgets.interactive_output`` (displays the
     figure, see :func:`mi_lib.lessons.n07_training.widget_callback`)."""
     return widget_callback(draw_gt_warp, seq, height=height, width=width)

@@ -38,6 +38,23 @@ class ProbabilisticScaleHead(nn.Module):
         nn.init.zeros_(self.fc.bias)
         self.register_buffer("bins", torch.linspace(0.0, self.d_max, self.num_bins))
 
+    @torch.no_grad()
+    def init_scale(self, depth: float, width: float | None = None) -> float:
+        """Start at S = ``depth`` metres (0 < depth < d_max): logit biases ``-(s - c)^2 / (2 width^2)`` (``width``
+        default d_max / 5), a broad bump over the bins instead of the uniform start at d_max / 2, its centre c found
+        by bisection so that the expectation (Eq. 11) of a zero input is ``depth``. Returns that initial S."""
+        if not 0 < depth < self.d_max:
+            raise ValueError(f"init_scale: depth must be in (0, d_max={self.d_max}), got {depth!r}")
+        width = self.d_max / 5 if width is None else float(width)
+        bins = self.bins.double()
+        mean = lambda c: float((torch.softmax(-((bins - c) ** 2) / (2 * width ** 2), 0) * bins).sum())  # noqa: E731
+        lo, hi = -2 * self.d_max, 3 * self.d_max
+        for _ in range(60):
+            mid = (lo + hi) / 2
+            lo, hi = (mid, hi) if mean(mid) < depth else (lo, mid)
+        self.fc.bias.copy_((-((bins - (lo + hi) / 2) ** 2) / (2 * width ** 2)).to(self.fc.bias.dtype))
+        return float((torch.softmax(self.fc.bias, 0) * self.bins).sum())
+
     def forward(self, x: torch.Tensor) -> Tuple[torch.Tensor, Optional[torch.Tensor]]:
         probs = torch.softmax(self.fc(x), dim=1)  # (B, NB)
         scale = (probs * self.bins.to(probs.dtype)).sum(1, keepdim=True)  # (B, 1)
@@ -62,6 +79,13 @@ class DirectScaleHead(nn.Module):
         target = self.d_max / 2 - self.eps
         with torch.no_grad():
             self.fc.bias.fill_(target + math.log(-math.expm1(-target)))  # softplus^-1(target), stable form
+
+    @torch.no_grad()
+    def init_scale(self, depth: float, width: float | None = None) -> float:
+        """Start at S = ``depth`` metres (bias ``softplus^-1(depth - eps)``); ``width`` is unused. Returns it."""
+        target = max(float(depth) - self.eps, 1e-3)
+        self.fc.bias.fill_(target + math.log(-math.expm1(-target)))
+        return float(F.softplus(self.fc.bias)[0] + self.eps)
 
     def forward(self, x: torch.Tensor) -> Tuple[torch.Tensor, Optional[torch.Tensor]]:
         return F.softplus(self.fc(x)) + self.eps, None  # (B, 1)

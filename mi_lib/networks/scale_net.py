@@ -33,6 +33,10 @@ from .resnet_encoder import ResnetEncoder
 from .scale_heads import build_head
 
 
+#: activations of the FC stack (FC1, FC2): the paper's ReLU, or the CPU recipe's leaky ReLU (no dead units)
+FC_ACTS = {"relu": lambda: nn.ReLU(inplace=True), "leaky": lambda: nn.LeakyReLU(0.1, inplace=True)}
+
+
 def _ch(c: int, width_mult: float) -> int:
     return max(1, int(round(c * width_mult)))
 
@@ -49,6 +53,9 @@ class ScaleTrunk(nn.Module):
         dropout: dropout rate after FC1 and FC2 (0.5 in the paper).
         width_mult: scales C1 = 512, C2 = 1024 and the FC width 1024.
         residual: ConvBlock1 / ConvBlock3 are residual ``BasicBlock``s (True) or plain Conv-BN-ReLU pairs (False).
+        fc_act: activation of FC1 and FC2: ``"relu"`` (the paper) or ``"leaky"`` (LeakyReLU(0.1), a CPU-recipe
+            switch: a ReLU unit that is off for every image passes no gradient, and the whole FC stack of the
+            first shipped ``full`` model died so; see :func:`mi_lib.scale_report.head_health`).
 
     ``forward(x)``: feature tensor ``(B, in_channels, h, w)`` or a list of encoder features (the last is used).
     """
@@ -56,8 +63,11 @@ class ScaleTrunk(nn.Module):
     uses_shared_features = True
 
     def __init__(self, in_channels: int = 512, attention: bool = True, head: str = "prob", num_bins: int = 11,
-                 d_max: float = 10.0, dropout: float = 0.5, width_mult: float = 1.0, residual: bool = True):
+                 d_max: float = 10.0, dropout: float = 0.5, width_mult: float = 1.0, residual: bool = True,
+                 fc_act: str = "relu"):
         super().__init__()
+        if fc_act not in FC_ACTS:
+            raise ValueError(f"fc_act must be one of {sorted(FC_ACTS)}, got {fc_act!r}")
         if not width_mult > 0:
             raise ValueError(f"width_mult must be > 0, got {width_mult!r}")
         self.in_channels = int(in_channels)
@@ -84,9 +94,10 @@ class ScaleTrunk(nn.Module):
                     nn.init.ones_(m.weight)
                     nn.init.zeros_(m.bias)
         self.pool = nn.AdaptiveAvgPool2d(1)
+        act = FC_ACTS[fc_act]
         self.fc = nn.Sequential(
-            nn.Linear(c2, fc), nn.ReLU(inplace=True), nn.Dropout(dropout),  # FC1-1024-Dropout
-            nn.Linear(fc, fc), nn.ReLU(inplace=True), nn.Dropout(dropout),  # FC2-1024-Dropout
+            nn.Linear(c2, fc), act(), nn.Dropout(dropout),  # FC1-1024-Dropout
+            nn.Linear(fc, fc), act(), nn.Dropout(dropout),  # FC2-1024-Dropout
         )
         self.head = build_head(head, fc, num_bins=num_bins, d_max=d_max)  # "Scale Regression"
         self.head_type = head
@@ -119,8 +130,9 @@ class ScaleRegressor(ScaleTrunk):
     uses_shared_features = True
 
     def __init__(self, in_channels: int = 512, attention: bool = True, head: str = "prob", num_bins: int = 11,
-                 d_max: float = 10.0, dropout: float = 0.5, width_mult: float = 1.0):
-        super().__init__(in_channels, attention, head, num_bins, d_max, dropout, width_mult, residual=True)
+                 d_max: float = 10.0, dropout: float = 0.5, width_mult: float = 1.0, fc_act: str = "relu"):
+        super().__init__(in_channels, attention, head, num_bins, d_max, dropout, width_mult, residual=True,
+                         fc_act=fc_act)
 
 
 class _ImageScaleNet(nn.Module):
@@ -131,12 +143,12 @@ class _ImageScaleNet(nn.Module):
 
     def __init__(self, num_layers: int = 18, pretrained: bool = False, width: int = 64, attention: bool = True,
                  head: str = "prob", num_bins: int = 11, d_max: float = 10.0, dropout: float = 0.5,
-                 width_mult: Optional[float] = None):
+                 width_mult: Optional[float] = None, fc_act: str = "relu"):
         super().__init__()
         self.encoder = ResnetEncoder(num_layers, pretrained=pretrained, num_input_images=1, width=width)
         wm = width / 64 if width_mult is None else width_mult
         self.regressor = ScaleTrunk(self.encoder.num_ch_enc[-1], attention, head, num_bins, d_max, dropout, wm,
-                                    residual=self._residual)
+                                    residual=self._residual, fc_act=fc_act)
 
     def forward(self, image: torch.Tensor) -> Dict[str, Optional[torch.Tensor]]:
         return self.regressor(self.encoder(image)[-1])  # encoder's last feature (B, c4, H/32, W/32)
