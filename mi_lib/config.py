@@ -31,7 +31,7 @@ class ModelConfig:
     rel_min: float = 0.01           # relative depth of sigmoid = 1 (so depth >= rel_min * S)
     scale_net: str = "regressor"    # regressor (shared econv5 features) | cnn (ScaleCNN) | resnet (ScaleNet)
     scale_attention: bool = True    # self-attention block (Eq. 9-10)
-    scale_head: str = "prob"        # prob (probabilistic regression, Eq. 11) | direct
+    scale_head: str = "prob"        # prob (probabilistic regression, Eq. 11) | direct | log (CPU recipe: exp(fc))
     scale_bins: int = 11            # bins linspace(0, d_max, scale_bins): 11 -> the integer bins 0..D_max of Eq. 11
     d_max: float = 10.0             # D_max, metres
     scale_dropout: float = 0.5

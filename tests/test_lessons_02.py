@@ -73,3 +73,27 @@ def test_pair_and_helpers(lab):
     assert in_view.shape == occ.shape == (1, 1, 64, 96) and occ.dtype == torch.bool
     m = lab.motion_split()
     assert m["rotation_median"] > 0 and m["parallax_median"] > 0
+
+
+@pytest.mark.parametrize("scale", [0.25, 2.0, 2 ** 0.25, 4.0])
+def test_scale_ambiguity(lab, scale):
+    r = lab.scale_ambiguity(scale)
+    T, Ts = r["pair"]["T"], n02.scale_translation(r["pair"]["T"], scale)
+    assert torch.equal(Ts[:, :3, :3], T[:, :3, :3]) and torch.allclose(Ts[:, :3, 3], T[:, :3, 3] * scale)
+    assert r["max_diff"]["joint"] < 1e-4  # (sD, st): the same warp, pixel for pixel
+    assert abs(r["error"]["joint"] - r["error"]["gt"]) < 1e-5
+    assert r["max_diff"]["depth only"] > 0.05 and r["max_diff"]["translation only"] > 0.05
+    assert r["error"]["depth only"] > 2 * r["error"]["gt"]
+    # (D, st) is the warp of (D/s, t), by the same invariance
+    w, v = r["warps"]["translation only"]
+    w2, v2 = lab.warp(r["pair"], r["pair"]["T"], r["pair"]["depth"] / scale)
+    assert float(((w - w2).abs() * v * v2).max()) < 1e-4
+
+
+def test_scale_ambiguity_identity_and_draw(lab):
+    r = lab.scale_ambiguity(1.0)
+    assert all(d < 1e-6 for d in r["max_diff"].values())
+    for s in (0.25, 1.0, 4.0):
+        _is_fig(lab.draw_scale_ambiguity(s), 3)
+    with pytest.raises(ValueError, match="scale"):
+        lab.scale_ambiguity(0.0)

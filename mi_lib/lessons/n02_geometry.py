@@ -1,5 +1,6 @@
 """Notebook 02, camera geometry and view synthesis (MonoIndoor Sec. 3.1, Eq. 2 and Eq. 4): warp real frame pairs of
-the synthetic world with their GT depth, under GT, perturbed, rotation-only and translation-only poses.
+the synthetic world with their GT depth, under GT, perturbed, rotation-only and translation-only poses, and with
+depth and translation scaled together or alone (the per-pair scale ambiguity).
 
 Presentation code only. The geometry is :mod:`mi_lib.geometry` (``warp``, ``warp_depth``, ``pose_vec_to_mat``);
 frames and GT come from :class:`mi_lib.data.synthetic.SyntheticDataset`. Every ``draw_*`` returns a Figure.
@@ -17,7 +18,7 @@ from ..data import stats
 from ..data.synthetic import SyntheticDataset
 from .n01_indoor import FigureImage
 
-__all__ = ["WarpLab", "delta_pose", "masked_l1", "occlusion_mask", "FigureImage", "AXES"]
+__all__ = ["WarpLab", "delta_pose", "scale_translation", "masked_l1", "occlusion_mask", "FigureImage", "AXES"]
 
 FIG_DPI = 80  # figures are mostly image panels: 80 dpi keeps the executed notebooks small
 AXES = {"x": 0, "y": 1, "z": 2, "pitch (x)": 0, "yaw (y)": 1, "roll (z)": 2}
@@ -45,6 +46,13 @@ def delta_pose(rot_deg: float = 0.0, rot_axis: str = "yaw (y)", trans_cm: float 
     aa[0, 0, AXES[rot_axis]] = float(np.radians(rot_deg))
     t[0, 0, AXES[trans_axis]] = float(trans_cm) / 100.0
     return geometry.pose_vec_to_mat(aa, t)
+
+
+def scale_translation(T: torch.Tensor, scale: float) -> torch.Tensor:
+    """[R | t] -> [R | scale * t] (a copy): the same rotation, the camera moving ``scale`` times as far."""
+    out = T.clone()
+    out[:, :3, 3] = T[:, :3, 3] * float(scale)
+    return out
 
 
 def masked_l1(a: torch.Tensor, b: torch.Tensor, valid: torch.Tensor | None = None) -> float:
@@ -204,6 +212,49 @@ class WarpLab:
         im = axes[3].imshow(_img(diff), cmap="inferno", vmin=0, vmax=0.2, interpolation="nearest")
         fig.colorbar(im, ax=axes[3], fraction=0.046, pad=0.03)
         axes[3].set_title(f"|difference of the two warps|\nmax {float(diff.max()):.4f}", fontsize=9)
+        for ax in axes:
+            ax.axis("off")
+        fig.tight_layout()
+        return fig
+
+    # ----------------------------------------------------------------------------------------- scale ambiguity
+    def scale_ambiguity(self, scale: float = 2.0, scene: int | None = None, frame: int | None = None,
+                        gap: int | None = None) -> dict:
+        """Warps of a pair with the GT (D, t) and with the depth and/or the translation multiplied by ``scale``.
+
+        Returns a dict: "pair", "scale", "warps" {name: (warped, valid)} and "error" {name: masked L1 to the target
+        on its own valid pixels} for the names "gt" (D, t), "joint" (sD, st), "depth only" (sD, t) and
+        "translation only" (D, st); "max_diff" {name: max |warp - GT warp| over the pixels valid in both}.
+        """
+        if not scale > 0:
+            raise ValueError(f"scale must be positive; got {scale!r}")
+        p = self.pair(scene, frame, gap)
+        s = float(scale)
+        T, Ts = p["T"], scale_translation(p["T"], s)
+        warps = {"gt": self.warp(p, T), "joint": self.warp(p, Ts, p["depth"] * s),
+                 "depth only": self.warp(p, T, p["depth"] * s), "translation only": self.warp(p, Ts)}
+        w0, v0 = warps["gt"]
+        return {"pair": p, "scale": s, "warps": warps,
+                "error": {k: masked_l1(w, p["target"], v) for k, (w, v) in warps.items()},
+                "max_diff": {k: float(((w - w0).abs() * v * v0).max()) for k, (w, v) in warps.items()}}
+
+    def draw_scale_ambiguity(self, scale: float = 2.0, scene: int | None = None, frame: int | None = None,
+                             gap: int | None = None):
+        """Widget callback: the target, the warp with (s D, s t) and the warp with (s D, t), errors in the titles."""
+        r = self.scale_ambiguity(scale, scene, frame, gap)
+        p, s = r["pair"], r["scale"]
+        step_cm = float(p["T"][0, :3, 3].norm()) * 100
+        plt = _plt()
+        fig, axes = plt.subplots(1, 3, figsize=(10.5, 3.1), dpi=FIG_DPI)
+        axes[0].imshow(_img(p["target"]), interpolation="nearest")
+        axes[0].set_title(f"target ({p['name']})\nGT warp error {r['error']['gt']:.3f}", fontsize=9)
+        axes[1].imshow(_img(r["warps"]["joint"][0]), interpolation="nearest")
+        axes[1].set_title(f"{s:.2f} x depth, {s:.2f} x translation ({s * step_cm:.1f} cm)\n"
+                          f"error {r['error']['joint']:.3f}, max |diff to GT warp| {r['max_diff']['joint']:.1e}",
+                          fontsize=9)
+        axes[2].imshow(_img(r["warps"]["depth only"][0]), interpolation="nearest")
+        axes[2].set_title(f"{s:.2f} x depth, GT translation ({step_cm:.1f} cm)\nerror {r['error']['depth only']:.3f}",
+                          fontsize=9)
         for ax in axes:
             ax.axis("off")
         fig.tight_layout()

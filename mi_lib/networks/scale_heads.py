@@ -91,10 +91,45 @@ class DirectScaleHead(nn.Module):
         return F.softplus(self.fc(x)) + self.eps, None  # (B, 1)
 
 
+class LogScaleHead(nn.Module):
+    """Log-space regression ``S = exp(fc(x))`` (a CPU-recipe head, not in the paper). Every step of the optimiser
+    changes S by a factor, whatever S is, and nothing saturates: the probabilistic head's softmax can become
+    one-hot, where it passes no gradient (:func:`mi_lib.scale_report.head_health`), and the direct head's step is
+    in metres whether the room is 1 m or 9 m deep. The bias starts at log(d_max / 2), the weights at
+    N(0, 1e-3^2). ``forward(x (B, in_features))`` -> ``(S (B, 1) > 0, None)``.
+    """
+
+    def __init__(self, in_features: int, d_max: float = 10.0):
+        super().__init__()
+        if not d_max > 0:
+            raise ValueError(f"d_max must be > 0, got {d_max!r}")
+        self.d_max = float(d_max)
+        self.fc = nn.Linear(int(in_features), 1)
+        nn.init.normal_(self.fc.weight, std=1e-3)
+        nn.init.constant_(self.fc.bias, math.log(self.d_max / 2))
+
+    @torch.no_grad()
+    def init_scale(self, depth: float, width: float | None = None) -> float:
+        """Start at S = ``depth`` metres (bias log(depth)); ``width`` is unused. Returns it."""
+        if not depth > 0:
+            raise ValueError(f"init_scale: depth must be > 0, got {depth!r}")
+        self.fc.bias.fill_(math.log(float(depth)))
+        return float(self.fc.bias.exp()[0])
+
+    def forward(self, x: torch.Tensor) -> Tuple[torch.Tensor, Optional[torch.Tensor]]:
+        return self.fc(x).clamp(-10.0, 10.0).exp(), None  # (B, 1)
+
+
+HEADS = ("prob", "direct", "log")
+
+
 def build_head(head: str, in_features: int, num_bins: int = 11, d_max: float = 10.0) -> nn.Module:
-    """``head="prob"`` -> ``ProbabilisticScaleHead``; ``head="direct"`` -> ``DirectScaleHead``."""
+    """``head="prob"`` -> ``ProbabilisticScaleHead`` (Eq. 11); ``"direct"`` -> ``DirectScaleHead``; ``"log"`` ->
+    ``LogScaleHead`` (CPU recipe)."""
     if head == "prob":
         return ProbabilisticScaleHead(in_features, num_bins=num_bins, d_max=d_max)
     if head == "direct":
         return DirectScaleHead(in_features, d_max=d_max)
-    raise ValueError(f"head must be 'prob' or 'direct', got {head!r}")
+    if head == "log":
+        return LogScaleHead(in_features, d_max=d_max)
+    raise ValueError(f"head must be one of {', '.join(HEADS)}, got {head!r}")
