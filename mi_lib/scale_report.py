@@ -41,8 +41,9 @@ def spearman(a, b) -> float:
 
 @torch.no_grad()
 def scale_vs_room(model, dataset, min_depth: float = 0.1, max_depth: float = 20.0, max_samples: int = 0,
-                  batch_size: int = 8, progress: bool = True) -> dict:
-    """S against the room on ``dataset`` (samples with ("color", 0, 0) and "depth_gt", metres).
+                  batch_size: int = 8, progress: bool = True, every: int = 1) -> dict:
+    """S against the room on ``dataset`` (samples with ("color", 0, 0) and "depth_gt", metres), every ``every``-th
+    item (up to ``max_samples`` of them, 0 = all).
 
     Returns {"S" (N,) metres or None without a scale net, "gt_median" (N,) metres, "ratios" (N,) per-image
     median-scaling ratios, "spearman" S vs GT median, "span" max(S)/min(S), "consistency" std(log ratios),
@@ -50,10 +51,11 @@ def scale_vs_room(model, dataset, min_depth: float = 0.1, max_depth: float = 20.
     the one global ratio, "n"}.
     """
     model = model.eval()
-    n = len(dataset) if max_samples <= 0 else min(max_samples, len(dataset))
+    idx = list(range(0, len(dataset), max(1, int(every))))
+    idx = idx if max_samples <= 0 else idx[:max_samples]
     S, med, ratios, preds, gts = [], [], [], [], []
-    for start in tqdm(range(0, n, batch_size), desc="scale report", disable=not progress, leave=False):
-        samples = [dataset[i] for i in range(start, min(n, start + batch_size))]
+    for start in tqdm(range(0, len(idx), batch_size), desc="scale report", disable=not progress, leave=False):
+        samples = [dataset[i] for i in idx[start:start + batch_size]]
         img = torch.stack([s[("color", 0, 0)] for s in samples])  # (b, 3, H, W)
         out = model.depth_forward(img)
         depth = out[("depth", 0)]  # (b, 1, H, W) metres
@@ -149,6 +151,7 @@ def main(argv=None) -> int:
     p.add_argument("--checkpoint", required=True)
     p.add_argument("--split", default="test")
     p.add_argument("--max-samples", type=int, default=0)
+    p.add_argument("--every", type=int, default=1, help="every K-th item of the split (all rooms, fewer images)")
     a = p.parse_args(argv)
     from .checkpoint import load_model
     from .config import apply_overrides
@@ -162,7 +165,7 @@ def main(argv=None) -> int:
     cfg = apply_overrides(cfg, {"data.color_aug": False, "data.flip": False})
     ds = make_dataset(cfg, a.split)
     proto = protocol_for(cfg.data.name)
-    rep = scale_vs_room(model, ds, proto.min_depth, proto.max_depth, a.max_samples)
+    rep = scale_vs_room(model, ds, proto.min_depth, proto.max_depth, a.max_samples, every=a.every)
     health = None
     if model.scale_net is not None:
         health = head_health(model, torch.stack([ds[i][("color", 0, 0)] for i in range(min(8, len(ds)))]))

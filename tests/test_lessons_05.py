@@ -107,3 +107,24 @@ def test_scale_vs_depth_constant_prediction_draws_without_warning(model):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         _check(L.draw_scale_vs_depth(data))
+
+
+def test_scale_probe_trains_only_the_scale_net_and_reports_S():
+    """The controlled probe of notebook 05 section 6: a few steps on 2 rooms. The frozen depth shape stays the
+    shipped model's, S moves, and every array has its documented shape."""
+    from mi_lib.checkpoint import load_pretrained
+    from mi_lib.lessons import n05_scale_probe as probe
+    res = probe.scale_probe(steps=6, rooms=2, frames=8, log_every=3, test_rooms=2, per_room=2, progress=False)
+    assert res["S"].shape == (2, 2) and res["steps"].tolist() == [3, 6] and res["gt"].shape == (2,)
+    assert res["train_S"].shape == (4,) and res["test_S"].shape == (4,) and (res["train_gt"] > 0).all()
+    assert res["train_room"].tolist() == [0, 0, 1, 1]
+    shipped, _ = load_pretrained("full")
+    for name in ("depth_encoder", "depth_decoder"):
+        a, b = getattr(res["model"], name).state_dict(), getattr(shipped, name).state_dict()
+        assert all(torch.equal(a[k], b[k]) for k in a), name
+    cfg = res["config"].model
+    assert cfg.oracle_pose and cfg.rel_normalize and cfg.scale_head == "log" and cfg.scale_fc_act == "leaky"
+    assert not np.allclose(res["S"][0], 2.5, atol=1e-4)  # S moved from its start
+    fig = probe.draw_scale_probe(res, res["test_S"], res["test_gt"])
+    fig.canvas.draw()
+    assert len(fig.axes) == 2

@@ -1,8 +1,10 @@
-"""Notebook 06 lessons (mi_lib.lessons.n06_residual_pose): exact residual composition and the figure callbacks."""
+"""Notebook 06 lessons (mi_lib.lessons.n06_residual_pose): exact residual composition, the figure callbacks, the
+tables and the stage-1 log summary."""
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 import torch  # noqa: E402
 
@@ -79,6 +81,60 @@ def test_model_stages(pair):
     st = L.model_stage_stats(model, [pair, pair])
     assert st["n"] == 2 and len(st["rot_err"]) == 2
     assert "residual 1" in L.format_stats(st)
+    assert st["rot_gt"] == pytest.approx(pair["rot_gt_deg"])
+    for k in ("rot_err", "trans_dir_err", "photo_once", "photo"):
+        assert st["per_pair"][k].shape == (2, 2)
+        assert st["per_pair"][k].mean(axis=0) == pytest.approx(st[k])
+    # the identity row carries the identity pose's rotation error, the GT rotation
+    assert f"{pair['rot_gt_deg']:.3f}" in L.format_stats(st).splitlines()[-1]
+
+
+def test_format_preset_stats(pair):
+    torch.manual_seed(0)
+    stats = {}
+    for preset in ("monodepth2,tiny", "full,tiny"):
+        model = MonoIndoor(resolve(preset).model).eval()
+        stats[preset.split(",")[0]] = L.model_stage_stats(model, [pair])
+    text = L.format_preset_stats(stats).splitlines()
+    assert len(text) == 1 + 2 + 2 and text[0].startswith("model")
+    assert text[1].split()[:2] == ["monodepth2", "0"] and text[2].split()[:2] == ["full", "1"]
+    # no residual block: the initial pose is the final one
+    mono = stats["monodepth2"]
+    assert float(text[1].split()[2]) == pytest.approx(mono["photo_once"][0], abs=1e-4)
+    assert float(text[1].split()[3]) == pytest.approx(mono["photo_once"][-1], abs=1e-4)
+    assert float(text[2].split()[4]) == pytest.approx(stats["full"]["rot_err"][-1], abs=1e-3)
+    assert float(text[-1].split()[-1]) == pytest.approx(pair["rot_gt_deg"], abs=1e-3)
+
+
+def test_automask_summary():
+    steps = np.arange(25, 1025, 25)  # 40 logged values
+    v = np.full(40, 0.5)
+    v[20:] = 0.2  # drops at the 21st value (step 525); the 4-value means: 0.425, 0.35, then 0.275 at step 575
+    s = L.automask_summary({"step": steps, "automask_frac": v})
+    assert s["first"] == pytest.approx(0.5) and s["end"] == pytest.approx(0.2) and s["last"] == pytest.approx(0.2)
+    assert s["takeoff"] == 575
+    stuck = L.automask_summary({"step": steps, "automask_frac": np.full(40, 0.45)})
+    assert stuck["takeoff"] is None and stuck["last"] == pytest.approx(0.45)
+    # one low value does not count as a take-off with run=4, it does with run=1
+    spike = np.full(40, 0.5)
+    spike[10] = 0.05
+    assert L.automask_summary({"step": steps, "automask_frac": spike})["takeoff"] is None
+    assert L.automask_summary({"step": steps, "automask_frac": spike}, run=1)["takeoff"] == 275
+    with pytest.raises(ValueError):
+        L.automask_summary({"step": steps[:3], "automask_frac": v[:3]})
+
+
+def test_automask_summary_of_a_log_file(tmp_path):
+    """Reads through notebook 08's train_log_series, which notebook 06 uses for the shipped stage-1 logs."""
+    from mi_lib.lessons.n08_evaluation import train_log_series
+    path = tmp_path / "log_stage1.csv"
+    rows = ["step,split,automask_frac,val_abs_rel"]
+    rows += [f"{25 * i},train,{0.5 if i <= 12 else 0.05}," for i in range(1, 21)]
+    rows += ["500,val,,0.2"]
+    path.write_text("\n".join(rows) + "\n")
+    s = L.automask_summary(train_log_series(path))
+    # first low value at step 325; the 4-value mean ending at step 350 is (0.5 + 0.5 + 0.05 + 0.05) / 4 = 0.275
+    assert s["end"] == pytest.approx(0.05) and s["first"] == pytest.approx(0.5) and s["takeoff"] == 350
 
 
 @pytest.mark.parametrize("rot,trans,k,stage", [(4.0, 4.0, 1, 0), (0.0, 0.0, 2, 2), (15.0, 30.0, 4, 9)])

@@ -10,6 +10,10 @@ final ``T_src_tgt = A_0 @ A_1 @ ... @ A_k``; view ``V_1 = warp(I_src, D_t, A_0)`
 * :func:`model_stages`, :func:`model_stage_stats`: the same stages from a trained model's ``pose_net``.
 * :func:`draw_stage` (widget: stage): target, the stage's synthesized view, its error map, and the error curves;
   :func:`draw_analytic` (widget: error, steps, stage) recomputes the analytic stages first.
+* :func:`format_preset_stats`: :func:`model_stage_stats` of several trained models side by side (initial and final
+  pose).
+* :func:`automask_summary`: start, end and take-off step of a training log's auto-mask share (the shipped
+  checkpoints' pose stage, ``log_stage1.csv``, read with :func:`mi_lib.lessons.n08_evaluation.train_log_series`).
 """
 from __future__ import annotations
 
@@ -22,7 +26,8 @@ from ..losses import photometric_error
 from ..residual_pose import ResidualPoseNet, compose_residual
 
 __all__ = ["pose_net_params", "load_pairs", "spoil", "pose_errors", "analytic_stages", "model_stages",
-           "model_stage_stats", "draw_stage", "draw_analytic", "format_stats"]
+           "model_stage_stats", "draw_stage", "draw_analytic", "format_stats", "format_preset_stats",
+           "automask_summary"]
 
 
 def _count(module) -> int:
@@ -152,12 +157,16 @@ def model_stages(model, pair: dict) -> dict:
 def model_stage_stats(model, pairs: list) -> dict:
     """Mean over pairs of each stage's rotation error, translation-direction error and photometric error (single warp
     with T_i), plus the GT-pose and identity errors: {"rot_err": (k+1,), "trans_dir_err", "photo_once", "photo",
-    "gt_photo": float, "identity_photo": float, "n": int}."""
+    "gt_photo": float, "identity_photo": float, "rot_gt": float (mean GT rotation: the rotation error of the
+    identity pose), "per_pair": {key: (n, k+1) array for the four stage keys}, "n": int}."""
     runs = [model_stages(model, p) for p in pairs]
     keys = ("rot_err", "trans_dir_err", "photo_once", "photo")
-    out = {k: np.mean([[st[k] for st in r["stages"]] for r in runs], axis=0) for k in keys}
+    per_pair = {k: np.array([[st[k] for st in r["stages"]] for r in runs]) for k in keys}
+    out = {k: per_pair[k].mean(axis=0) for k in keys}
     out["gt_photo"] = float(np.mean([r["gt_photo"] for r in runs]))
     out["identity_photo"] = float(np.mean([r["identity_photo"] for r in runs]))
+    out["rot_gt"] = float(np.mean([p["rot_gt_deg"] for p in pairs]))
+    out["per_pair"] = per_pair
     out["n"] = len(runs)
     return out
 
@@ -170,8 +179,42 @@ def format_stats(stats: dict) -> str:
         lines.append(f"{name:<18}{stats['rot_err'][i]:>14.3f}{stats['trans_dir_err'][i]:>17.2f}"
                      f"{stats['photo_once'][i]:>14.4f}{stats['photo'][i]:>15.4f}")
     lines.append(f"{'GT pose, GT depth':<18}{'':>14}{'':>17}{stats['gt_photo']:>14.4f}")
-    lines.append(f"{'identity (no warp)':<18}{'':>14}{'':>17}{stats['identity_photo']:>14.4f}")
+    rot_id = f"{stats['rot_gt']:>14.3f}" if "rot_gt" in stats else f"{'':>14}"  # identity: error = the GT rotation
+    lines.append(f"{'identity (no warp)':<18}{rot_id}{'':>17}{stats['identity_photo']:>14.4f}")
     return "\n".join(lines)
+
+
+def format_preset_stats(stats: dict) -> str:
+    """{name: :func:`model_stage_stats`} -> text table, one row per model: its number of residual blocks, the
+    photometric error (single warp) of the initial pose A_0 and of the final pose, and the final pose's rotation and
+    translation-direction errors; last row the mean GT rotation (the identity pose's rotation error)."""
+    lines = [f"{'model':<12}{'residual':>9}{'photo A_0':>11}{'photo final':>13}{'rot err (deg)':>15}"
+             f"{'t dir err (deg)':>17}"]
+    for name, st in stats.items():
+        lines.append(f"{name:<12}{len(st['rot_err']) - 1:>9}{st['photo_once'][0]:>11.4f}{st['photo_once'][-1]:>13.4f}"
+                     f"{st['rot_err'][-1]:>15.3f}{st['trans_dir_err'][-1]:>17.2f}")
+    first = next(iter(stats.values()))
+    lines.append(f"{'GT pose':<12}{'':>9}{'':>11}{first['gt_photo']:>13.4f}")
+    lines.append(f"{'identity':<12}{'':>9}{'':>11}{first['identity_photo']:>13.4f}{first['rot_gt']:>15.3f}")
+    return "\n".join(lines)
+
+
+def automask_summary(series: dict, column: str = "automask_frac", window: int = 10, run: int = 4,
+                     threshold: float = 0.3) -> dict:
+    """A training log's auto-mask share (``series``: :func:`mi_lib.lessons.n08_evaluation.train_log_series`
+    output) in four numbers: {"first": mean of the first ``window`` logged values, "end": the last value, "last":
+    mean of the last ``window``, "takeoff": the first step at which the mean of the ``run`` values logged up to it
+    is below ``threshold`` (None if it never is)}.
+
+    About 0.5 means the unwarped source matches the target as often as the warped one (a pose that has not learned
+    the motion); a take-off is the pose network starting to explain the frames."""
+    steps, v = np.asarray(series["step"]), np.asarray(series[column], dtype=float)
+    if len(v) < max(window, run):
+        raise ValueError(f"need at least {max(window, run)} logged values, got {len(v)}")
+    rolling = np.convolve(v, np.ones(run) / run, mode="valid")  # rolling[i]: mean of v[i : i + run]
+    below = np.flatnonzero(rolling < threshold)
+    return {"first": float(v[:window].mean()), "end": float(v[-1]), "last": float(v[-window:].mean()),
+            "takeoff": int(steps[below[0] + run - 1]) if below.size else None}
 
 
 def draw_stage(data: dict, stage: int = 0, figsize=(13, 3.4)):

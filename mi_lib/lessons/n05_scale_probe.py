@@ -1,0 +1,141 @@
+"""Notebook 05, part 2: when does the global scale S become identifiable? (MonoIndoor Sec. 3.2, Eq. 11; notebook 02
+"per-pair scale ambiguity").
+
+From one pair of views, (S x D_rel, s x t) and (D, t) give the same warp: the photometric loss alone cannot tell the
+metres. :func:`scale_probe` is a controlled run in which they become observable: the **GT poses** (metric
+translation, ``model.oracle_pose``) replace the pose network, the depth network's shape (encoder + decoder) is the
+shipped ``full`` model's, frozen, and only a fresh scale network is trained with the project's loss (Eq. 7, no
+consistency term), with the CPU recipe's scale switches (``rel_normalize``: S is the image's geometric-mean depth;
+``scale_head="log"``; ``scale_fc_act="leaky"``; no dropout). Then S must follow each room.
+
+* :func:`scale_probe` - the run; returns S per probe image over the steps and the final S on train and test rooms.
+* :func:`draw_scale_probe` - S over the steps per room (against each room's GT), and S against the GT median.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+__all__ = ["probe_config", "scale_probe", "draw_scale_probe"]
+
+
+def probe_config(rooms: int = 8, frames: int = 20, height: int = 64, width: int = 96, seed: int = 0):
+    """The demo recipe with the probe's switches (see the module docstring), ``rooms`` training rooms."""
+    from ..config import resolve
+    over = {"model.oracle_pose": True, "model.rel_normalize": True, "model.scale_head": "log",
+            "model.scale_fc_act": "leaky", "model.scale_dropout": 0.0, "model.init_depth": 2.5,
+            "data.num_scenes": rooms, "data.frames_per_scene": frames, "data.height": height, "data.width": width,
+            "train.gamma": 0.0, "train.seed": seed}
+    return resolve(None, "demo_synthetic", [f"{k}={v}" for k, v in over.items()])
+
+
+def _gt_median(sample) -> float:
+    gt = sample["depth_gt"][0]
+    return float(gt[(gt > 0.1) & (gt < 20.0)].median())
+
+
+def _probe_set(ds, per_room: int = 1):
+    """``per_room`` evenly spaced target images of every room (one: the middle one): (images (R * per_room, 3, H,
+    W), GT medians (R * per_room,) metres, room index (R * per_room,))."""
+    tps = ds.targets_per_scene
+    offs = [tps // 2] if per_room == 1 else np.linspace(0, tps - 1, per_room).round().astype(int).tolist()
+    idx = [r * tps + o for r in range(ds.num_scenes) for o in offs]
+    samples = [ds[i] for i in idx]
+    return (torch.stack([s[("color", 0, 0)] for s in samples]), np.array([_gt_median(s) for s in samples]),
+            np.repeat(np.arange(ds.num_scenes), len(offs)))
+
+
+def scale_probe(steps: int = 200, rooms: int = 8, frames: int = 20, lr: float = 3e-3, log_every: int = 10,
+                test_rooms: int = 4, per_room: int = 4, seed: int = 0, progress: bool = True) -> dict:
+    """Train only a fresh scale network, GT poses, frozen shipped depth shape (module docstring).
+
+    Returns {"steps" (K,), "S" (K, rooms) metres of one probe image per room over the steps, "gt" (rooms,) their
+    GT median depth, "train_S"/"train_gt"/"train_room" and "test_S"/"test_gt"/"test_room" (``per_room`` images of
+    each training / unseen test room, after training), "loss" (K,) photometric, "config", "model"}.
+    """
+    from .. import losses
+    from ..checkpoint import build_model, load_pretrained
+    from ..data.loader import EpochSampler, make_dataset, make_loader
+    from ..train import seed_everything
+    cfg = probe_config(rooms, frames, seed=seed)
+    seed_everything(seed)
+    model = build_model(cfg)
+    shipped, _ = load_pretrained("full")
+    for name in ("depth_encoder", "depth_decoder"):  # the learned shape, frozen
+        getattr(model, name).load_state_dict(getattr(shipped, name).state_dict())
+        getattr(model, name).requires_grad_(False)
+    opt = torch.optim.Adam(model.scale_net.parameters(), lr=lr)
+    train_set = make_dataset(cfg, "train")
+    from ..config import apply_overrides
+    plain = apply_overrides(probe_config(rooms, frames, seed=seed), {"data.color_aug": False, "data.flip": False})
+    plain_train = make_dataset(plain, "train")  # unaugmented
+    probe_x, probe_gt, _ = _probe_set(plain_train)  # one image per room, followed over the steps
+    weights = dict(frame_ids=cfg.model.frame_ids, scales=cfg.model.scales, tau=cfg.train.tau, gamma=0.0,
+                   alpha=cfg.train.alpha, v1_multiscale=cfg.model.v1_multiscale)
+    hist_s, hist_S, hist_loss, step, epoch = [], [], [], 0, 0
+    bar = tqdm(total=steps, desc="scale probe", disable=not progress)
+    while step < steps:
+        sampler = EpochSampler(len(train_set), seed)
+        sampler.set_epoch(epoch)
+        for batch in make_loader(train_set, sampler, cfg.train.batch_size, 0, epoch, seed):
+            model.train()
+            model.depth_encoder.eval(), model.depth_decoder.eval()  # frozen: BN statistics stay the shipped ones
+            terms = losses.total(batch, model(batch, compute_source_depth=False), **weights)
+            opt.zero_grad(set_to_none=True)
+            terms["loss"].backward()
+            opt.step()
+            step += 1
+            bar.update(1)
+            if step % log_every == 0 or step == steps:
+                with torch.no_grad():
+                    hist_S.append(model.eval().depth_forward(probe_x)["scale"][:, 0].numpy())
+                hist_s.append(step), hist_loss.append(float(terms["photometric"].detach()))
+            if step >= steps:
+                break
+        epoch += 1
+    bar.close()
+    from ..data.synthetic import SyntheticDataset
+    test_ds = SyntheticDataset(split="test", num_scenes=test_rooms, frames_per_scene=frames, height=cfg.data.height,
+                               width=cfg.data.width, mode=cfg.data.mode, frame_ids=(0,), seed=seed, **cfg.data.extra)
+    out = {"steps": np.array(hist_s), "S": np.stack(hist_S), "gt": probe_gt, "loss": np.array(hist_loss),
+           "config": cfg, "model": model}
+    for name, ds in (("train", plain_train), ("test", test_ds)):
+        x, gt, room = _probe_set(ds, per_room)
+        with torch.no_grad():
+            out[f"{name}_S"] = model.eval().depth_forward(x)["scale"][:, 0].numpy()
+        out[f"{name}_gt"], out[f"{name}_room"] = gt, room
+    return out
+
+
+def draw_scale_probe(res: dict, shipped_S=None, shipped_gt=None, figsize=(12, 3.8)):
+    """Left: S of each probe room over the steps (solid) and its GT median (dotted, same colour). Right: final S
+    against the GT median, train rooms and unseen test rooms, with the shipped model's S if given."""
+    import matplotlib.pyplot as plt
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=figsize)
+    cmap = plt.get_cmap("viridis")
+    order = np.argsort(res["gt"])
+    for k, r in enumerate(order):
+        c = cmap(k / max(1, len(order) - 1))
+        ax.plot(res["steps"], res["S"][:, r], color=c, lw=1.5)
+        ax.axhline(res["gt"][r], color=c, ls=":", lw=1)
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("S (m, log)")
+    ax.set_title("probe: S per training room (dotted: its GT median)")
+    ax.grid(alpha=0.3, which="both")
+    lim = [0.5, 10]
+    bx.plot(lim, lim, "k:", lw=1, label="S = GT median")
+    bx.scatter(res["train_gt"], res["train_S"], c="tab:blue", label="probe, training rooms")
+    bx.scatter(res["test_gt"], res["test_S"], c="tab:orange", marker="s", label="probe, unseen test rooms")
+    if shipped_S is not None:
+        bx.scatter(shipped_gt, shipped_S, c="tab:red", marker="x", label="shipped full")
+    bx.set_xscale("log"), bx.set_yscale("log")
+    bx.set_xlim(lim), bx.set_ylim(lim)
+    bx.set_xlabel("GT median depth (m)")
+    bx.set_ylabel("predicted S (m)")
+    bx.set_title("after training")
+    bx.legend(fontsize=8)
+    bx.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    return fig
