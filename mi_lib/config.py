@@ -14,7 +14,7 @@ from pathlib import Path
 import yaml
 
 __all__ = ["ModelConfig", "TrainConfig", "DataConfig", "Config", "PRESETS", "resolve", "apply_overrides",
-           "load_config_file", "config_to_dict", "config_from_dict", "list_config_files"]
+           "load_config_file", "config_to_dict", "config_from_dict", "list_config_files", "check_config"]
 
 
 @dataclass
@@ -233,3 +233,66 @@ def resolve(preset: str | None = None, config_file: str | None = None, overrides
             apply_overrides(cfg, PRESETS[name])
         cfg.preset = preset
     return apply_overrides(cfg, overrides)
+
+
+def _positive(v) -> bool:
+    return v > 0
+
+
+def _at_least_one(v) -> bool:
+    return v >= 1
+
+
+def _non_negative(v) -> bool:
+    return v >= 0
+
+
+def _multiple_of_32(v) -> bool:
+    return v > 0 and v % 32 == 0
+
+
+# key -> (test, what the value must be); a NaN fails every test
+CHECKS: dict[str, tuple] = {
+    "train.lr": (_positive, "> 0"),
+    "train.lr_decay": (_positive, "> 0"),
+    "train.pose_lr_mult": (_non_negative, ">= 0"),
+    "train.batch_size": (_at_least_one, ">= 1"),
+    "train.epochs": (_at_least_one, ">= 1"),
+    "train.log_every": (_at_least_one, ">= 1"),
+    "train.ckpt_every": (_at_least_one, ">= 1"),
+    "train.max_steps": (_non_negative, ">= 0 (0: no step limit)"),
+    "train.max_minutes": (_non_negative, ">= 0 (0: no time limit)"),
+    "train.warmup_steps": (_non_negative, ">= 0"),
+    "train.keep_every": (_non_negative, ">= 0"),
+    "train.pose_stage_steps": (_non_negative, ">= 0"),
+    "train.threads": (_non_negative, ">= 0"),
+    "train.num_workers": (_non_negative, ">= 0"),
+    "train.tau": (_non_negative, ">= 0"),
+    "train.gamma": (_non_negative, ">= 0"),
+    "train.alpha": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+    "data.height": (_multiple_of_32, "a positive multiple of 32"),
+    "data.width": (_multiple_of_32, "a positive multiple of 32"),
+    "model.width": (_at_least_one, ">= 1"),
+    "model.scale_dropout": (lambda v: 0 <= v < 1, "in [0, 1)"),
+    "model.min_depth": (_positive, "> 0"),
+    "model.max_depth": (_positive, "> 0"),
+    "model.d_max": (_positive, "> 0"),
+    "model.num_residual": (_non_negative, ">= 0"),
+}
+
+
+def check_config(cfg: Config) -> Config:
+    """Refuse values that would train nonsense or crash mid-run: raise ValueError with one line naming the first
+    bad key and its value (e.g. ``train.lr = -0.001: must be > 0``). Returns ``cfg`` unchanged when all pass."""
+    for key, (ok, must) in CHECKS.items():
+        section, name = key.split(".")
+        value = getattr(getattr(cfg, section), name)
+        if not ok(value):
+            raise ValueError(f"config {key} = {value!r}: must be {must}")
+    if cfg.model.max_depth <= cfg.model.min_depth:
+        raise ValueError(f"config model.max_depth = {cfg.model.max_depth!r}: must be > model.min_depth "
+                         f"({cfg.model.min_depth!r})")
+    bad = [e for e in cfg.train.lr_decay_epochs if not e >= 0]
+    if bad:
+        raise ValueError(f"config train.lr_decay_epochs = {list(cfg.train.lr_decay_epochs)!r}: epochs must be >= 0")
+    return cfg

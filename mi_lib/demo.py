@@ -22,13 +22,14 @@ import torch
 from tqdm.auto import tqdm
 
 from .checkpoint import CheckpointError, load_model, shipped_checkpoint
-from .config import resolve
+from .config import check_config, resolve
 from .data.loader import make_dataset
 from .evaluate import evaluate_depth_model, format_table, protocol_for, write_json
 from .train import train
 
-__all__ = ["run_demo", "main", "DEMO_CONFIG", "BudgetBar"]
+__all__ = ["run_demo", "main", "DEMO_CONFIG", "DEMO_MARKER", "BudgetBar"]
 
+DEMO_MARKER = ".mi_lib_demo_run"  # written into out/train: marks a folder the demo made (and may replace)
 DEMO_CONFIG = "demo_synthetic"  # mi_lib/configs/demo_synthetic.yaml (the same recipe the shipped checkpoints use)
 COMPARED = (("abs_rel", "AbsRel"), ("rmse", "RMS"), ("a1", "d1"))  # the before -> after line of the printout
 
@@ -103,6 +104,21 @@ def _change_line(before: dict, after: dict) -> str:
     return ", ".join(f"{label} {before[k]:.3f} -> {after[k]:.3f}" for k, label in COMPARED)
 
 
+def _fresh_train_dir(path) -> Path:
+    """Make ``path`` an empty demo training folder holding only :data:`DEMO_MARKER`. A folder the demo made before
+    (it holds the marker) is replaced, an empty one is used as is; anything else is refused with ValueError, so the
+    demo never deletes what it did not create (e.g. ``--out data/synthetic`` next to a dataset's ``train`` split)."""
+    path = Path(path)
+    if path.is_dir() and (path / DEMO_MARKER).is_file():
+        shutil.rmtree(path)  # the demo's own previous run: a fresh run each time
+    elif path.exists() and not (path.is_dir() and not any(path.iterdir())):
+        raise ValueError(f"{_shown(path)} exists and is not a demo run folder (no {DEMO_MARKER} file): refusing to "
+                         f"delete it; pass another --out (or delete it yourself if it is an older demo run)")
+    path.mkdir(parents=True, exist_ok=True)
+    (path / DEMO_MARKER).write_text("made by python -m mi_lib.demo; the next demo run into this folder replaces it\n")
+    return path
+
+
 def _train(cfg, minutes: float, progress: bool):
     """Run ``train``; a time budget draws a :class:`BudgetBar`, otherwise the trainer's step bar (its total is
     then the real bound). Returns (summary, bar seconds or None)."""
@@ -136,9 +152,8 @@ def run_demo(out_dir="runs/demo", minutes: float = 6.0, from_scratch: bool = Fal
         over["train.init_from"] = str(init)
         over["train.lr"] = base.lr * base.lr_decay ** len(base.lr_decay_epochs)  # continue at the final rate
         over["train.lr_decay_epochs"] = []
-    cfg = resolve(preset, DEMO_CONFIG, over)
-    if (out / "train").exists():
-        shutil.rmtree(out / "train")  # the demo is a fresh run each time
+    cfg = check_config(resolve(preset, DEMO_CONFIG, over))
+    _fresh_train_dir(out / "train")
     print(f"demo: preset {preset}, {cfg.data.height}x{cfg.data.width}, {_budget_line(minutes)}")
     test, protocol = make_dataset(cfg, "test"), protocol_for("synthetic")
     before = None

@@ -2,7 +2,8 @@
 
 ``python -m mi_lib.predict PATH [--checkpoint CKPT | --shipped full] [--out DIR]`` writes, per frame, a colourised
 ``<name>_depth.png`` and the raw ``<name>_depth.npy`` (metres; up to the monocular scale ambiguity for models
-trained from video alone).
+trained from video alone). Images of a folder that share a name (``a.png``, ``a.jpg``) keep their extension in it
+(``a_png_depth.png``, ``a_jpg_depth.png``): no input overwrites another's output.
 """
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-__all__ = ["predict_image", "iter_frames", "predict_path", "main"]
+__all__ = ["predict_image", "frame_names", "iter_frames", "predict_path", "main"]
 
 IMAGE_EXT = {".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".tif", ".tiff"}
 VIDEO_EXT = {".mp4", ".avi", ".mov", ".mkv", ".webm"}
@@ -31,6 +32,22 @@ def predict_image(model, rgb: np.ndarray, height: int, width: int, device="cpu")
     x = torch.from_numpy(x.transpose(2, 0, 1))[None].to(device)
     d = model.predict_depth(x)[0, 0].cpu().numpy()
     return cv2.resize(d, (rgb.shape[1], rgb.shape[0]), interpolation=cv2.INTER_LINEAR)
+
+
+def frame_names(files) -> list[str]:
+    """Output names (without ``_depth.*``) of image ``files``, one each: the stem, or ``<stem>_<ext>`` where stems
+    coincide (case-insensitively, as on macOS and Windows file systems). ValueError naming both inputs when two
+    names still coincide (``a.png`` -> ``a_png`` next to ``a_png.bmp``)."""
+    files = [Path(f) for f in files]
+    stems = [f.stem.lower() for f in files]
+    names = [f.stem if stems.count(f.stem.lower()) == 1 else f"{f.stem}_{f.suffix[1:].lower()}" for f in files]
+    seen = {}
+    for f, name in zip(files, names):
+        other = seen.setdefault(name.lower(), f)
+        if other is not f:
+            raise ValueError(f"inputs {other.name} and {f.name} would both write {name}_depth.png/.npy; "
+                             f"rename one of them")
+    return names
 
 
 def iter_frames(path):
@@ -57,11 +74,11 @@ def iter_frames(path):
         return
     else:
         files = [path]
-    for f in files:
+    for f, name in zip(files, frame_names(files)):
         bgr = cv2.imread(str(f), cv2.IMREAD_COLOR)
         if bgr is None:
             raise ValueError(f"cannot read image {f} (corrupt or not an image)")
-        yield f.stem, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        yield name, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
 def _write_png(path: Path, rgb: np.ndarray) -> None:

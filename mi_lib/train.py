@@ -25,7 +25,7 @@ from tqdm.auto import tqdm
 from . import losses
 from .checkpoint import (CheckpointError, build_model, load_checkpoint, load_pose_state, load_state_strict,
                          save_checkpoint, set_rng_state)
-from .config import Config, config_to_dict, resolve
+from .config import Config, check_config, config_to_dict, resolve
 from .data.loader import EpochSampler, make_dataset, make_loader, to_device
 from .logging import MetricsLog
 from .validate import validate
@@ -81,8 +81,10 @@ def train(cfg: Config, resume: bool = True, progress: bool = True, callback=None
     """Train ``cfg`` into ``cfg.train.out_dir`` (last.pt, config.yaml, log.csv). Returns a summary dict.
 
     ``callback(step, terms)`` is called after every logged step (the notebooks draw live loss curves with it).
-    Resumes from ``out_dir/last.pt`` when present and ``resume``.
+    Resumes from ``out_dir/last.pt`` when present and ``resume``. Out-of-range values (``check_config``) raise
+    ValueError before anything is written.
     """
+    check_config(cfg)
     tc = cfg.train
     if tc.pose_stage_steps > 0 and not (tc.init_pose_from or tc.init_from):
         stage1 = pose_stage_config(cfg)
@@ -239,7 +241,7 @@ def main(argv=None) -> int:
             over.append(f"data.root={a.root}")
         if a.out:
             over.append(f"train.out_dir={a.out}")
-        cfg = resolve(a.preset or ("full" if not a.config else None), a.config, over)
+        cfg = check_config(resolve(a.preset or ("full" if not a.config else None), a.config, over))
         summary = train(cfg, resume=not a.no_resume)
         if a.export and summary.get("pose_stage"):
             print("the pose stage stopped early: nothing exported; re-run the command to continue", file=sys.stderr)

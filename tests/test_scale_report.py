@@ -72,7 +72,7 @@ def test_init_scale_of_both_heads():
     assert S[:, 0].tolist() == pytest.approx([s0] * 3) and abs(s0 - 2.5) < 1e-4 and float(probs.max()) < 0.3
     d = DirectScaleHead(8)
     assert d.init_scale(2.5) == pytest.approx(2.5, abs=1e-5)
-    assert float(d(torch.zeros(1, 8))[0]) == pytest.approx(2.5, abs=1e-5)
+    assert float(d(torch.zeros(1, 8))[0].detach()) == pytest.approx(2.5, abs=1e-5)
 
 
 def test_rel_normalize_makes_S_the_geometric_mean_depth():

@@ -1,0 +1,300 @@
+"""Notebook 10, what goes wrong in self-supervised depth: the failures measured in ``mi_lib/checkpoints/README.md``
+("The recipe, and why", "Why the margin was small", "A world with a shared layout"), each reproduced small.
+
+* :func:`small_config`, :func:`batch_of`, :func:`gt_poses` - a few unaugmented items of the recipe's world as one
+  batch, with their GT relative poses.
+* :func:`depth_outputs`, :func:`photometric_of` - the "model outputs" of a given depth with the GT poses, as the
+  model builds them (Monodepth2: every scale warps at full resolution; ``v1_multiscale``: scale s warps the source of
+  scale s with the depth of scale s), and :func:`mi_lib.losses.total` of them (seeded tie-break noise).
+* :func:`depth_stats`, :func:`pose_diagnostics` - the numbers a practitioner watches: median depth, log-depth spread
+  (0 = a constant map, the collapse), translation direction cosine and norm against the GT, rotation error, auto-mask
+  share, smoothness term.
+* :func:`fit_free_depth`, :func:`draw_free_depth` - the degenerate minima: free per-pixel depth against the loss.
+* :func:`scale_curves`, :func:`draw_scale_curves`, :func:`scale_factor_widget` - the loss against a global depth
+  scale factor, with and without ``v1_multiscale``, and :func:`basin_ratio`.
+* :func:`draw_runs` - terms of several live runs (trainer callbacks' histories) against the step.
+* :data:`STORED` - the README's measured numbers that the notebook's checks and markdown quote.
+
+The loss is :func:`mi_lib.losses.total`, the warp :func:`mi_lib.geometry.warp`, the Monodepth2 outputs
+:func:`mi_lib.lessons.n03_losses.oracle_outputs`. Every ``draw_*`` returns a pyplot Figure and shows nothing.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from .. import losses
+from ..config import resolve
+from ..geometry import rotation_angle_deg, warp
+from .n03_losses import oracle_outputs
+from .n07_training import widget_callback
+
+__all__ = ["STORED", "SMALL_WORLD", "small_config", "batch_of", "gt_poses", "depth_outputs", "photometric_of",
+           "depth_stats", "pose_diagnostics", "fit_free_depth", "draw_free_depth", "scale_curves", "basin_ratio",
+           "draw_scale_curves", "scale_factor_widget", "draw_runs", "widget_callback"]
+
+# measured numbers of mi_lib/checkpoints/README.md (what the notebook reproduces small)
+STORED = {
+    "collapse_depth_m": 7.0,            # 1.: PyTorch init, GT poses, lr 1e-3: constant depth within 100 steps
+    "loss_gt_depth": 0.0082,            # 2.: photometric loss, GT poses, 8 pairs (handheld)
+    "loss_const_depth": 0.0237,
+    "loss_gt_x1.5": 0.052,
+    "loss_free_depth": 0.0073,          # free per-pixel depth: lower loss than the GT depth ...
+    "abs_rel_free_depth": 0.97,         # ... with a wildly wrong depth
+    "pose_rot_err_resnet": (1.57, 1.57),       # 3.: GT-supervised pose, 400 steps: before -> after, deg
+    "pose_rot_err_correlation": (1.57, 1.18),
+    "v1_val_ratio": {"with": (0.99, 1.00, 0.95), "without": (1.04, 1.12)},  # 4.: at 500/1500/2000 and 500/1500
+    "stage1_automask_rp_full": (0.16, 0.19),   # pose stage at step 3000: the pose learned the motion
+    "stage1_automask_trapped": (0.47, 0.58),   # df seeds 0/1, monodepth2 seed 1: it did not
+    "stage1_collapse_smoothness": 1e-7,        # monodepth2 seed 0: constant depth from step 750
+    "trans_cos": {"monodepth2": 0.40, "df": 0.50, "rp": 0.25, "full": 0.80},  # 64 training items
+    "rot_err_deg": {"monodepth2": 1.81, "df": 1.59, "rp": 2.27, "full": 1.05},  # against 1.08 deg of motion
+    "trans_trapped_m": (0.012, 0.019), "trans_gt_m": 0.088, "trans_full_m": 0.052,
+    "abs_rel": {"monodepth2": 0.241, "df": 0.244, "rp": 0.223, "full": 0.188, "constant": 0.255},
+    "abs_rel_shared_stage1": {"monodepth2": 0.198, "df": 0.209},
+    # walkthrough test split (constant 0.255): GT depth supervision, layout prior, GT poses (stride 2, same split)
+    "upper_bound_supervised": 0.164, "layout_prior": 0.214, "oracle_pose_stride2": 0.187,
+    "oracle_pose_stride1_recipe": 0.243,  # the learned pose, one stage, 4000 steps
+    # handheld world (constant 0.324): self-supervised PoseNet / GT poses / GT depth, 32 rooms and 1024 rooms
+    "handheld": {"posenet": (0.308, 0.311), "oracle_pose": (0.310, 0.315), "supervised": (0.322, 0.246)},
+}
+
+# the recipe's world, shrunk: 4 rooms x 12 frames, no augmentation (the items are the same at every run)
+SMALL_WORLD = {"data.num_scenes": 4, "data.frames_per_scene": 12, "data.val_scenes": 1, "data.color_aug": False,
+               "data.flip": False, "train.seed": 0}
+
+
+def _plt():
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def small_config(preset: str | None = None, overrides: dict | None = None, config_file: str = "demo_synthetic"):
+    """``resolve(preset, config_file, SMALL_WORLD | overrides)``: the CPU recipe on a small, unaugmented world."""
+    return resolve(preset, config_file, {**SMALL_WORLD, **(overrides or {})})
+
+
+def batch_of(dataset, indices) -> dict:
+    """Items ``indices`` of ``dataset`` collated into one batch (the sample layout, without "scene")."""
+    items = [{k: v for k, v in dataset[int(i)].items() if k != "scene"} for i in indices]
+    return torch.utils.data.default_collate(items)
+
+
+def gt_poses(inputs: dict, frame_ids=(0, -1, 1)) -> dict:
+    """{f: (B, 4, 4) GT T_src_tgt} of a batch's sources."""
+    return {f: inputs[("T_gt", f)] for f in frame_ids if f != 0}
+
+
+def depth_outputs(inputs: dict, depth: torch.Tensor, T: dict, v1_multiscale: bool = False,
+                  scales=(0, 1, 2, 3)) -> dict:
+    """The outputs dict ``losses.total`` consumes for a given target depth (B, 1, H, W) and poses {f: (B, 4, 4)}.
+
+    Monodepth2 (``v1_multiscale=False``): :func:`~mi_lib.lessons.n03_losses.oracle_outputs` (every scale warps the
+    full-resolution source with the full-resolution depth). ``v1_multiscale=True``: as ``MonoIndoor.forward`` with
+    that switch, scale s warps ``inputs[("color", f, s)]`` with the depth area-resized to scale s and ``("K", s)``.
+    """
+    frame_ids = (0,) + tuple(T)
+    if not v1_multiscale:
+        return oracle_outputs(inputs, depth, T, scales=scales, frame_ids=frame_ids)
+    out = {}
+    for s in scales:
+        size = inputs[("color", 0, s)].shape[-2:]
+        d = F.interpolate(depth, size=size, mode="area") if s else depth  # (B, 1, H_s, W_s)
+        out[("disp", s)], out[("depth", 0, s)] = 1.0 / d, d
+        for f, T_f in T.items():
+            out[("color", f, s)] = warp(inputs[("color", f, s)], d, T_f, inputs[("K", s)], inputs[("inv_K", s)])[0]
+    for f, T_f in T.items():
+        out[("T", f)] = T_f
+    return out
+
+
+def photometric_of(inputs: dict, depth: torch.Tensor, T: dict, v1_multiscale: bool = False, scales=(0, 1, 2, 3),
+                   seed: int = 0) -> dict:
+    """``losses.total`` (no consistency term) of :func:`depth_outputs` -> {term: float}, with per-scale
+    "photometric/s". The tie-break noise is seeded (``seed``) without touching the global RNG."""
+    with torch.no_grad(), torch.random.fork_rng():
+        torch.manual_seed(seed)
+        r = losses.total(inputs, depth_outputs(inputs, depth, T, v1_multiscale, scales), scales=scales, gamma=0.0,
+                         v1_multiscale=v1_multiscale)
+    return {k: float(v) for k, v in r.items()}
+
+
+def depth_stats(depth: torch.Tensor) -> dict:
+    """{"median" m, "log_spread": mean over images of the std of log depth (0 = constant map), "min", "max"}."""
+    d = depth.detach().float().clamp_min(1e-6)
+    return {"median": float(d.median()), "log_spread": float(d.log().flatten(1).std(1).mean()),
+            "min": float(d.min()), "max": float(d.max())}
+
+
+def abs_rel(pred: torch.Tensor, gt: torch.Tensor) -> float:
+    """Mean |pred - gt| / gt over pixels with gt > 0 (no median scaling: the loss sees metres)."""
+    ok = gt > 0
+    return float(((pred - gt).abs() / gt.clamp_min(1e-6))[ok].mean())
+
+
+@torch.no_grad()
+def pose_diagnostics(model, inputs: dict, v1_multiscale: bool | None = None) -> dict:
+    """One forward pass of ``model`` on a batch -> the diagnostics of the pose trap and the collapse.
+
+    Returns {"trans_cos": mean cosine of predicted and GT translation, "trans_m" / "trans_gt_m": their mean norms,
+    "rot_err_deg": mean rotation angle of T_pred^-1 T_gt, "rot_gt_deg": of the GT motion, "automask_frac",
+    "smoothness", "photometric" (``losses.total``, seeded), "log_spread", "depth_median"}; means over all sources.
+    """
+    model.eval()
+    out = model(inputs)
+    v1 = model.config.v1_multiscale if v1_multiscale is None else v1_multiscale
+    with torch.random.fork_rng():
+        torch.manual_seed(0)
+        r = losses.total(inputs, out, frame_ids=model.frame_ids, scales=model.scales, v1_multiscale=v1)
+    cos, tn, gn, rerr, rgt = [], [], [], [], []
+    for f in model.frame_ids[1:]:
+        Tp, Tg = out[("T", f)], inputs[("T_gt", f)]
+        tp, tg = Tp[:, :3, 3], Tg[:, :3, 3]
+        cos.append(F.cosine_similarity(tp, tg, dim=1))
+        tn.append(tp.norm(dim=1))
+        gn.append(tg.norm(dim=1))
+        rerr.append(rotation_angle_deg(torch.linalg.inv(Tp) @ Tg))
+        rgt.append(rotation_angle_deg(Tg))
+    st = depth_stats(out[("depth", 0, 0)])
+    m = lambda xs: float(torch.cat(xs).mean())  # noqa: E731
+    return {"trans_cos": m(cos), "trans_m": m(tn), "trans_gt_m": m(gn), "rot_err_deg": m(rerr), "rot_gt_deg": m(rgt),
+            "automask_frac": float(r["automask_frac"]), "smoothness": float(r["smoothness"]),
+            "photometric": float(r["photometric"]), "log_spread": st["log_spread"], "depth_median": st["median"]}
+
+
+# ------------------------------------------------------------------------------------------- degenerate minima
+def fit_free_depth(inputs: dict, T: dict, init: torch.Tensor, steps: int = 150, lr: float = 0.05,
+                   record_every: int = 5) -> dict:
+    """Adam on a free log-depth per pixel (a tensor with requires_grad, no network) against the scale-0 photometric
+    loss (``losses.total``: min reprojection, auto-masking; no smoothness) with the poses ``T`` fixed.
+
+    Returns {"depth" (B, 1, H, W), "steps", "photometric", "abs_rel" (lists, every ``record_every`` steps, against
+    ``inputs["depth_gt"]``)}. Seeded tie-break noise (step k uses seed k), global RNG untouched.
+    """
+    gt = inputs["depth_gt"]
+    log_d = init.detach().clamp_min(1e-3).log().clone().requires_grad_(True)
+    opt = torch.optim.Adam([log_d], lr=lr)
+    rec = {"steps": [], "photometric": [], "abs_rel": []}
+    with torch.random.fork_rng():
+        for k in range(steps + 1):
+            torch.manual_seed(k)
+            r = losses.total(inputs, depth_outputs(inputs, log_d.exp(), T, scales=(0,)), scales=(0,), tau=0.0,
+                             gamma=0.0)
+            if k % record_every == 0 or k == steps:
+                rec["steps"].append(k)
+                rec["photometric"].append(float(r["photometric"].detach()))
+                rec["abs_rel"].append(abs_rel(log_d.detach().exp(), gt))
+            if k == steps:
+                break
+            opt.zero_grad(set_to_none=True)
+            r["photometric"].backward()
+            opt.step()
+    rec["depth"] = log_d.detach().exp()
+    return rec
+
+
+def draw_free_depth(res: dict, inputs: dict, gt_loss: float, index: int = 0, figsize=(13, 3)):
+    """Loss and AbsRel of :func:`fit_free_depth` against the step (GT depth's loss dashed), and one image's target,
+    GT depth and free depth (one colour scale)."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 4, figsize=figsize, gridspec_kw={"width_ratios": [1.3, 1.3, 1, 1]})
+    ax = axes[0]
+    ax.plot(res["steps"], res["photometric"], color="C0", label="free per-pixel depth")
+    ax.axhline(gt_loss, color="k", ls="--", lw=1, label=f"GT depth ({gt_loss:.4f})")
+    ax.set_xlabel("Adam step")
+    ax.set_ylabel("photometric loss (scale 0)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    ax = axes[1]
+    ax.plot(res["steps"], res["abs_rel"], color="C3")
+    ax.set_xlabel("Adam step")
+    ax.set_ylabel("AbsRel against the GT depth")
+    ax.grid(alpha=0.3)
+    gt, free = inputs["depth_gt"][index, 0].numpy(), res["depth"][index, 0].numpy()
+    hi = float(np.percentile(gt, 99))
+    for a, m, t in ((axes[2], gt, "GT depth"), (axes[3], free, "free depth after the fit")):
+        im = a.imshow(m, cmap="magma_r", vmin=0, vmax=hi, interpolation="nearest")
+        a.set_title(t, fontsize=9)
+        a.axis("off")
+    fig.colorbar(im, ax=axes[3], fraction=0.046, pad=0.03, label="m")
+    fig.tight_layout()
+    return fig
+
+
+# ------------------------------------------------------------------------------------------- v1 multi-scale
+def scale_curves(inputs: dict, T: dict, factors, depth: torch.Tensor | None = None) -> dict:
+    """Photometric loss of ``factor x depth`` (default the GT depth) with the GT poses, per factor, without and
+    with ``v1_multiscale`` -> {"factors" (K,), False: {"photometric" (K,), "photometric/s" (K,)}, True: {...}}."""
+    depth = inputs["depth_gt"].clamp_min(1e-3) if depth is None else depth
+    out = {"factors": np.asarray(factors, dtype=float)}
+    for v1 in (False, True):
+        rows = [photometric_of(inputs, depth * float(k), T, v1_multiscale=v1) for k in out["factors"]]
+        out[v1] = {key: np.array([r[key] for r in rows]) for key in rows[0] if key.startswith("photometric")}
+    return out
+
+
+def basin_ratio(curves: dict, factor: float, v1: bool) -> float:
+    """Loss at ``factor`` (interpolated in log factor) over the curve's minimum: how much a depth ``factor`` times
+    too far (or near) costs, relative to the best."""
+    y = curves[v1]["photometric"]
+    return float(np.interp(np.log(factor), np.log(curves["factors"]), y) / y.min())
+
+
+def draw_scale_curves(curves: dict, factor: float | None = None, figsize=(11, 3.4)):
+    """Left: the photometric loss over its minimum against the depth scale factor (log x), without and with v1.
+    Right: with v1, each scale's term (scale 3 compares 8 x 12 images). A marker at ``factor``."""
+    import matplotlib.ticker  # noqa: F401  (matplotlib.ticker below)
+    import matplotlib
+    plt = _plt()
+    k = curves["factors"]
+    fig, axes = plt.subplots(1, 2, figsize=figsize)
+    for v1, c, name in ((False, "C0", "Monodepth2 multi-scale"), (True, "C1", "v1_multiscale")):
+        y = curves[v1]["photometric"]
+        axes[0].plot(k, y / y.min(), color=c, marker="o", ms=3, label=f"{name} (min {y.min():.4f})")
+        if factor is not None:
+            axes[0].plot([factor], [basin_ratio(curves, factor, v1)], "s", color=c, ms=8)
+    axes[0].set_ylabel("photometric loss / its minimum")
+    axes[0].set_title("loss of the GT depth x factor, GT poses", fontsize=9)
+    for s in range(4):
+        y = curves[True].get(f"photometric/{s}")
+        if y is not None:
+            axes[1].plot(k, y, color=f"C{s + 2}", marker="o", ms=3, label=f"scale {s} (1 px = {2 ** s} full-res px)")
+    axes[1].set_ylabel("photometric term")
+    axes[1].set_title("v1_multiscale, per scale", fontsize=9)
+    for ax in axes:
+        ax.set_xscale("log")
+        ticks = [t for t in (0.25, 0.5, 1.0, 2.0, 4.0) if k.min() <= t <= k.max()]
+        ax.set_xticks(ticks, [f"{t:g}" for t in ticks])
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+        ax.set_xlabel("depth scale factor")
+        if factor is not None:
+            ax.axvline(factor, color="0.5", lw=1, ls=":")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def scale_factor_widget(curves: dict, figsize=(11, 3.4)):
+    """Callback ``f(factor)`` over :func:`draw_scale_curves` for ``ipywidgets.interactive_output``."""
+    return widget_callback(draw_scale_curves, curves, figsize=figsize)
+
+
+# ------------------------------------------------------------------------------------------- live runs
+def draw_runs(histories: dict, terms=("photometric", "smoothness", "automask_frac"), figsize=(13, 3)):
+    """One panel per term: ``histories`` {run name: [(step, {term: value}), ...]} (e.g. ``LiveLossCurve.history``)."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, len(terms), figsize=figsize, squeeze=False)
+    for ax, term in zip(axes[0], terms):
+        for j, (name, h) in enumerate(histories.items()):
+            pts = [(s, r[term]) for s, r in h if term in r]
+            if pts:
+                x, y = zip(*pts)
+                ax.plot(x, y, color=f"C{j}", marker="o", ms=3, label=f"{name} (last {y[-1]:.3f})")
+        ax.set_xlabel("optimiser step")
+        ax.set_title(term, fontsize=9)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
