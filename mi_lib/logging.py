@@ -11,22 +11,36 @@ __all__ = ["MetricsLog", "read_log"]
 class MetricsLog:
     """Append rows of named values to ``path`` (rewritten atomically when a new column appears)."""
 
-    def __init__(self, path):
+    def __init__(self, path, upto_step: float | None = None):
+        """Open ``path``; with ``upto_step``, keep only its rows with ``step <= upto_step`` (0: a new log).
+
+        A training run passes the step it starts from, so a fresh run replaces the old log and a resume drops the
+        rows its checkpoint does not cover (they are about to be run, and logged, again).
+        """
         self.path = Path(path)
         self.rows = read_log(self.path) if self.path.is_file() else []
         self.columns = list(dict.fromkeys(k for r in self.rows for k in r))
+        if upto_step is not None:
+            kept = [r for r in self.rows if isinstance(r.get("step"), (int, float)) and r["step"] <= upto_step]
+            if len(kept) != len(self.rows):
+                self.rows = kept
+                self._rewrite() if kept else self.path.unlink()
+
+    def _rewrite(self) -> None:
+        """Write all rows to ``path`` atomically (a temporary file, then os.replace)."""
+        tmp = self.path.with_suffix(".csv.tmp")
+        with open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, self.columns)
+            w.writeheader()
+            w.writerows(self.rows)
+        os.replace(tmp, self.path)
 
     def write(self, **row) -> None:
         self.rows.append(row)
         new = [k for k in row if k not in self.columns]
         if new or not self.path.is_file():
             self.columns += new
-            tmp = self.path.with_suffix(".csv.tmp")
-            with open(tmp, "w", newline="") as f:
-                w = csv.DictWriter(f, self.columns)
-                w.writeheader()
-                w.writerows(self.rows)
-            os.replace(tmp, self.path)
+            self._rewrite()
         else:
             with open(self.path, "a", newline="") as f:
                 csv.DictWriter(f, self.columns).writerow(row)

@@ -25,14 +25,20 @@ from tqdm.auto import tqdm
 from . import losses
 from .checkpoint import (CheckpointError, build_model, load_checkpoint, load_pose_state, load_state_strict,
                          save_checkpoint, set_rng_state)
-from .config import Config, check_config, config_to_dict, resolve
+from .config import Config, check_config, config_from_dict, config_to_dict, resolve
 from .data.loader import EpochSampler, make_dataset, make_loader, to_device
 from .logging import MetricsLog
+from .runlock import run_lock
 from .validate import validate
 
 __all__ = ["train", "main", "seed_everything", "pick_device", "LOSS_TERMS"]
 
 LOSS_TERMS = ("loss", "photometric", "smoothness", "consistency", "automask_frac")
+
+# Settings a resume may change: budgets, logging cadence and where/how it runs, not what is trained.
+RESUMABLE_KEYS = frozenset({"train.max_steps", "train.max_minutes", "train.epochs", "train.log_every",
+                            "train.ckpt_every", "train.keep_every", "train.val_every", "train.num_workers",
+                            "train.threads", "train.device", "data.cache", "train.out_dir"})
 
 
 def seed_everything(seed: int) -> None:
@@ -68,6 +74,29 @@ class NonFiniteLoss(RuntimeError):
     pass
 
 
+def _flat(d: dict, prefix: str = "") -> dict:
+    """``{"train": {"lr": 1e-4}}`` -> ``{"train.lr": 1e-4}``."""
+    out = {}
+    for k, v in d.items():
+        out.update(_flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v})
+    return out
+
+
+def check_resume_config(stored: dict, cfg: Config, path) -> None:
+    """ValueError naming every setting (old -> new) that differs from checkpoint ``path``'s config, except the
+    budget settings in ``RESUMABLE_KEYS``: resuming would silently keep training with the old values."""
+    try:
+        stored = config_to_dict(config_from_dict(stored))  # fields added since then take their defaults
+    except ValueError:
+        pass
+    old, new = _flat(stored), _flat(config_to_dict(cfg))
+    diff = [f"{k}: {old.get(k, '<unset>')!r} -> {new.get(k, '<unset>')!r}" for k in sorted(set(old) | set(new))
+            if k not in RESUMABLE_KEYS and old.get(k) != new.get(k)]
+    if diff:
+        raise ValueError(f"{path} was trained with other settings ({'; '.join(diff)}); a resume would keep the "
+                         f"old ones: restore them, or start over with --no-resume or a new --out")
+
+
 def pose_stage_config(cfg: Config) -> Config:
     """Stage 1 of the two-stage recipe (``train.pose_stage_steps``): the same run, ``pose_stage_steps`` steps long,
     in ``out_dir/stage1``. Its pose network starts stage 2, whose depth network starts fresh: that breaks the pose
@@ -82,9 +111,16 @@ def train(cfg: Config, resume: bool = True, progress: bool = True, callback=None
 
     ``callback(step, terms)`` is called after every logged step (the notebooks draw live loss curves with it).
     Resumes from ``out_dir/last.pt`` when present and ``resume``. Out-of-range values (``check_config``) raise
-    ValueError before anything is written.
+    ValueError before anything is written, and so do a folder in use by another run (``out_dir/.lock``,
+    mi_lib/runlock.py) and a resume whose settings differ from the checkpoint's (``check_resume_config``).
     """
     check_config(cfg)
+    with run_lock(cfg.train.out_dir, enabled=_dist_info()[1] == 0):
+        return _train(cfg, resume, progress, callback)
+
+
+def _train(cfg: Config, resume: bool, progress: bool, callback) -> dict:
+    """``train`` with the config checked and the output folder locked."""
     tc = cfg.train
     if tc.pose_stage_steps > 0 and not (tc.init_pose_from or tc.init_from):
         stage1 = pose_stage_config(cfg)
@@ -109,6 +145,10 @@ def train(cfg: Config, resume: bool = True, progress: bool = True, callback=None
     seed_everything(tc.seed)
     out = Path(tc.out_dir)
     is_main = rank == 0
+    ckpt_path = out / "last.pt"
+    ckpt = load_checkpoint(ckpt_path, map_location=device) if resume and ckpt_path.is_file() else None
+    if ckpt is not None:
+        check_resume_config(ckpt["config"], cfg, ckpt_path)
     if is_main:
         out.mkdir(parents=True, exist_ok=True)
         tmp = out / ".config.yaml.tmp"
@@ -128,9 +168,7 @@ def train(cfg: Config, resume: bool = True, progress: bool = True, callback=None
                                   {"params": pose_params, "lr": tc.lr * tc.pose_lr_mult}])
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda e: _lr_at(cfg, e) / tc.lr)
     epoch, step = 0, 0
-    ckpt_path = out / "last.pt"
-    if resume and ckpt_path.is_file():
-        ckpt = load_checkpoint(ckpt_path, map_location=device)
+    if ckpt is not None:
         load_state_strict(model, ckpt["model"], ckpt_path)
         optimizer.load_state_dict(ckpt["optimizer"])
         scheduler.load_state_dict(ckpt["scheduler"])
@@ -145,7 +183,7 @@ def train(cfg: Config, resume: bool = True, progress: bool = True, callback=None
     if steps_per_epoch == 0:
         raise ValueError(f"the training set has {len(train_set)} samples, fewer than one batch of {tc.batch_size}")
     total = tc.epochs * steps_per_epoch if tc.max_steps <= 0 else min(tc.max_steps, tc.epochs * steps_per_epoch)
-    log = MetricsLog(out / "log.csv") if is_main else None
+    log = MetricsLog(out / "log.csv", upto_step=step) if is_main else None  # a fresh run: a new log
     scaler = torch.amp.GradScaler("cuda", enabled=tc.amp and device.type == "cuda")
     weights = dict(frame_ids=cfg.model.frame_ids, scales=cfg.model.scales, tau=tc.tau, gamma=tc.gamma,
                    alpha=tc.alpha, min_reprojection=tc.min_reprojection, automask=tc.automask,
@@ -153,7 +191,7 @@ def train(cfg: Config, resume: bool = True, progress: bool = True, callback=None
     t_start, stopped = time.time(), "done"
     bar = tqdm(total=total, initial=step, desc=f"train {cfg.preset}", disable=not (progress and is_main),
                dynamic_ncols=True)
-    running = {}
+    running, n = {}, 0  # sums of the terms over the n steps run since the last logged row
     try:
         while step < total:
             sampler.set_epoch(epoch, skip=(step - epoch * steps_per_epoch) * tc.batch_size)
@@ -176,14 +214,14 @@ def train(cfg: Config, resume: bool = True, progress: bool = True, callback=None
                 scaler.step(optimizer)
                 scaler.update()
                 step += 1
+                n += 1
                 bar.update(1)
                 for k in LOSS_TERMS:
                     if k in terms:
                         running[k] = running.get(k, 0.0) + float(terms[k].detach())
                 if step % tc.log_every == 0 or step == total:
-                    n = tc.log_every if step % tc.log_every == 0 else (step % tc.log_every)
                     row = {k: v / n for k, v in running.items()}
-                    running = {}
+                    running, n = {}, 0
                     bar.set_postfix({k: f"{v:.4f}" for k, v in row.items() if k != "automask_frac"})
                     if log:
                         log.write(step=step, epoch=epoch, split="train", lr=optimizer.param_groups[0]["lr"],

@@ -129,3 +129,123 @@ def test_shipped_configs_pass_the_check(name):
     from mi_lib.config import check_config
     cfg = resolve(None, name)
     assert check_config(cfg) is cfg
+
+
+# --- one run per out_dir, a log that matches the run, no silently ignored settings on resume -------------------------
+
+def _run_cfg(tmp_path, name="run", **kw):
+    return resolve("full", overrides={**TINY, "train.out_dir": str(tmp_path / name), **kw})
+
+
+def _dead_pid() -> int:
+    """A pid that no process on this host has (the highest pids are almost never in use)."""
+    import os
+    for pid in range(2 ** 22 - 1, 2 ** 22 - 1000, -1):
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return pid
+        except PermissionError:
+            continue
+    pytest.skip("no free pid found")
+
+
+def test_train_refuses_an_out_dir_locked_by_a_live_run(tmp_path):
+    import os
+    import socket
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / ".lock").write_text(f"{os.getpid()} {socket.gethostname()}\n")  # this test's process: alive
+    with pytest.raises(ValueError, match=rf"pid {os.getpid()}"):
+        train(_run_cfg(tmp_path), progress=False)
+    assert sorted(p.name for p in run.iterdir()) == [".lock"]  # nothing written, the live run's lock kept
+    assert (run / ".lock").read_text().split()[0] == str(os.getpid())
+
+
+def test_train_cli_locked_out_dir_is_one_line_and_exit_2(tmp_path, capsys):
+    import os
+    import socket
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / ".lock").write_text(f"{os.getpid()} {socket.gethostname()}\n")
+    assert train_main(["--preset", "full", "--out", str(run), "--set",
+                       *[f"{k}={v}" for k, v in TINY.items()]]) == 2
+    assert str(os.getpid()) in _one_error_line(capsys)
+
+
+def test_train_takes_over_a_stale_lock_and_removes_its_own(tmp_path, capsys):
+    import socket
+    run = tmp_path / "run"
+    run.mkdir()
+    pid = _dead_pid()
+    (run / ".lock").write_text(f"{pid} {socket.gethostname()}\n")
+    out = train(_run_cfg(tmp_path), progress=False)
+    assert out["step"] == 2 and (run / "last.pt").is_file()
+    err = [ln for ln in capsys.readouterr().err.splitlines() if "stale" in ln]
+    assert len(err) == 1 and str(pid) in err[0]
+    assert not (run / ".lock").exists()
+
+
+def test_no_lock_remains_after_a_run_or_an_error(tmp_path, monkeypatch):
+    train(_run_cfg(tmp_path), progress=False)
+    assert not (tmp_path / "run" / ".lock").exists()
+    import mi_lib.train as T
+
+    def boom(*a, **k):
+        raise ValueError("test: data build failed")
+    monkeypatch.setattr(T, "make_dataset", boom)
+    with pytest.raises(ValueError, match="test: data build failed"):
+        train(_run_cfg(tmp_path, "b"), progress=False)
+    assert not (tmp_path / "b" / ".lock").exists()
+
+
+def test_no_resume_starts_a_new_log(tmp_path):
+    from mi_lib.logging import read_log
+    train(_run_cfg(tmp_path, **{"train.max_steps": 3}), progress=False)
+    train(_run_cfg(tmp_path, **{"train.max_steps": 2}), resume=False, progress=False)
+    assert [r["step"] for r in read_log(tmp_path / "run" / "log.csv")] == [1, 2]
+
+
+def test_resume_from_an_older_checkpoint_logs_each_step_once(tmp_path):
+    """SIGKILL after step 4 was logged but before last.pt was saved: the resume replays 3 and 4, logged once."""
+    import shutil
+    from mi_lib.logging import read_log
+    run = tmp_path / "run"
+    train(_run_cfg(tmp_path, **{"train.max_steps": 2}), progress=False)
+    shutil.copy(run / "last.pt", tmp_path / "step2.pt")
+    train(_run_cfg(tmp_path, **{"train.max_steps": 4}), progress=False)
+    shutil.copy(tmp_path / "step2.pt", run / "last.pt")  # the kill: the log is ahead of the checkpoint
+    train(_run_cfg(tmp_path, **{"train.max_steps": 4}), progress=False)
+    assert [r["step"] for r in read_log(run / "log.csv")] == [1, 2, 3, 4]
+
+
+def test_first_logged_row_after_a_resume_averages_only_the_steps_run(tmp_path):
+    from mi_lib.logging import read_log
+    train(_run_cfg(tmp_path, "a", **{"train.max_steps": 4}), progress=False)  # log_every=1: each step's loss
+    one = {r["step"]: r["loss"] for r in read_log(tmp_path / "a" / "log.csv")}
+    train(_run_cfg(tmp_path, "b", **{"train.max_steps": 3, "train.log_every": 2}), progress=False)
+    train(_run_cfg(tmp_path, "b", **{"train.max_steps": 4, "train.log_every": 2}), progress=False)
+    rows = {r["step"]: r["loss"] for r in read_log(tmp_path / "b" / "log.csv")}
+    assert sorted(rows) == [2, 3, 4]
+    assert rows[4] == pytest.approx(one[4], rel=1e-5)  # step 4 alone, not (step 4) / 2
+
+
+def test_resume_refuses_a_changed_setting_before_writing(tmp_path, capsys):
+    run = tmp_path / "run"
+    train(_run_cfg(tmp_path, **{"train.lr": 1e-4}), progress=False)
+    before = (run / "config.yaml").read_text()
+    with pytest.raises(ValueError, match=r"train\.lr.*0\.0001.*0\.001.*--no-resume"):
+        train(_run_cfg(tmp_path, **{"train.lr": 1e-3, "train.max_steps": 3}), progress=False)
+    assert (run / "config.yaml").read_text() == before
+    over = [f"{k}={v}" for k, v in {**TINY, "train.lr": 1e-3, "model.width": 16}.items()]
+    assert train_main(["--preset", "full", "--out", str(run), "--set", *over]) == 2
+    line = _one_error_line(capsys)
+    assert "train.lr" in line and "model.width" in line and "8" in line and "16" in line
+    assert not (run / ".lock").exists()
+
+
+def test_resume_may_extend_the_budget(tmp_path):
+    train(_run_cfg(tmp_path), progress=False)
+    out = train(_run_cfg(tmp_path, **{"train.max_steps": 3, "train.log_every": 2, "train.ckpt_every": 500,
+                                      "train.threads": 2, "train.max_minutes": 5.0}), progress=False)
+    assert out["step"] == 3
