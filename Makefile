@@ -4,7 +4,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 NBVAL  := --nbval --nbval-current-env --nbval-sanitize-with notebooks/sanitize.cfg
 
-.PHONY: setup demo test test-newcomer unit lab bench notebooks clean
+.PHONY: setup demo test test-newcomer unit lab bench notebooks student clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || python3 -m venv $(VENV)
@@ -44,6 +44,10 @@ bench: $(STAMP)
 notebooks: $(STAMP)
 	cd notebooks && for nb in [0-9]*.ipynb; do \
 	  ../$(PY) -m nbconvert --to notebook --execute --inplace --ExecutePreprocessor.timeout=600 "$$nb" || exit 1; done
+
+## the student edition: every notebook with its exercise solutions removed and outputs cleared (runs/ is not in git)
+student: $(STAMP)
+	$(PY) -m mi_lib.course student --src notebooks --out runs/student
 
 clean:
 	rm -rf runs .pytest_cache
