@@ -1,7 +1,8 @@
 """Datasets: the synthetic indoor world, real indoor datasets, and the common sample layout (see common.py)."""
 from .common import check_resolution, make_sample
 
-__all__ = ["make_sample", "check_resolution", "SyntheticDataset", "SevenScenesDataset", "get_dataset"]
+__all__ = ["make_sample", "check_resolution", "SyntheticDataset", "SevenScenesDataset", "RGBDDataset",
+           "get_dataset"]
 
 
 def __getattr__(name):  # lazy, so importing the sample layout does not import every loader
@@ -11,6 +12,9 @@ def __getattr__(name):  # lazy, so importing the sample layout does not import e
     if name == "SevenScenesDataset":
         from .sevenscenes import SevenScenesDataset
         return SevenScenesDataset
+    if name == "RGBDDataset":
+        from .rgbd import RGBDDataset
+        return RGBDDataset
     if name == "get_dataset":
         from .registry import get_dataset
         return get_dataset

@@ -5,6 +5,8 @@ Self-supervised training (Sec. 3) needs only consecutive frames and K, so any ha
 to the network size and kept in memory) or a folder of images (sorted by the numbers in their names). Intrinsics:
 a 3x3 txt file, a (3, 3) array, (fx, fy, cx, cy) or "fx,fy,cx,cy", in pixels of the original frames (or of
 ``intrinsics_size=(W, H)`` when calibrated at another resolution). Samples have no ``depth_gt`` and no ``T_gt``.
+A folder with ``*.depth.png`` files beside its frames is an RGB-D sequence (7-Scenes layout): it is refused here,
+since its depth images are no frames; ``--data rgbd`` (:mod:`mi_lib.data.rgbd`) reads it.
 """
 from __future__ import annotations
 
@@ -17,23 +19,39 @@ import numpy as np
 from .io import check_intrinsics, parse_intrinsics, read_rgb, require_file
 from .sequence import Sequence, SequenceDataset
 
-__all__ = ["IMAGE_EXTS", "VIDEO_EXTS", "list_images", "read_video", "FolderDataset"]
+__all__ = ["IMAGE_EXTS", "VIDEO_EXTS", "DEPTH_SUFFIX", "split_depth_images", "list_images", "read_video",
+           "FolderDataset"]
 
 IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".pgm", ".tif", ".tiff")
 VIDEO_EXTS = (".mp4", ".mov", ".avi", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg")
+DEPTH_SUFFIX = ".depth.png"  # the depth images of a 7-Scenes-style RGB-D folder (frame-XXXXXX.depth.png)
 
 
 def _natural_key(name: str):
     return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", name)]
 
 
-def list_images(folder) -> list[str]:
-    """Image files of ``folder`` in natural order (frame2 before frame10). FileNotFoundError when there are none."""
+def split_depth_images(files) -> tuple[list, list]:
+    """(colour, depth) of image ``files`` (paths or names, order kept): depth = names ending in ``.depth.png``."""
+    is_depth = [os.path.basename(os.fspath(f)).lower().endswith(DEPTH_SUFFIX) for f in files]
+    return [f for f, d in zip(files, is_depth) if not d], [f for f, d in zip(files, is_depth) if d]
+
+
+def list_images(folder, skip_depth: bool = False) -> list[str]:
+    """Image files of ``folder`` in natural order (frame2 before frame10). FileNotFoundError when there are none.
+
+    ``*.depth.png`` files (an RGB-D sequence folder): ValueError pointing to ``--data rgbd``, or with ``skip_depth``
+    left out of the list."""
     if not os.path.isdir(folder):
         raise FileNotFoundError(f"image folder not found: {folder}")
     files = sorted((f for f in os.listdir(folder) if f.lower().endswith(IMAGE_EXTS)), key=_natural_key)
+    files, depth = split_depth_images(files)
+    if depth and not skip_depth:
+        raise ValueError(f"{folder} is an RGB-D sequence folder ({len(depth)} *{DEPTH_SUFFIX} depth images beside "
+                         f"{len(files)} colour frames), not a folder of frames: use --data rgbd --root {folder}")
     if not files:
-        raise FileNotFoundError(f"{folder}: no images (expected files ending in {', '.join(IMAGE_EXTS)})")
+        raise FileNotFoundError(f"{folder}: no images (expected files ending in {', '.join(IMAGE_EXTS)}"
+                                f"{', depth images left out' if depth else ''})")
     return [os.path.join(folder, f) for f in files]
 
 

@@ -3,7 +3,8 @@
 ``get_dataset("nyu", root, split="train", height=256, width=320)`` returns a torch Dataset in the common sample
 layout (:mod:`mi_lib.data.common`), so training, evaluation and the notebooks switch sources with one argument.
 Splits: "train", "val" (= "test": the paper has no validation split), "test"; EuRoC also "odometry".
-Depth test splits use frame_ids (0,) (NYU's labelled images have no neighbours).
+Depth test splits use frame_ids (0,) (NYU's labelled images have no neighbours). "rgbd" (your own 7-Scenes-style
+sequence, :mod:`mi_lib.data.rgbd`) trains on every frame and tests on one frame with depth in 30.
 
 Evaluation (Sec. 4): per-image median scaling, GT in (min_depth, max_depth), predictions clamped to the same range.
 Crops are (y0, y1, x0, x1) at 640x480 (``crop_ref_hw``); mi_lib.evaluate upsamples predictions to the GT
@@ -18,9 +19,9 @@ from .samples import resolve_root
 
 __all__ = ["DATASETS", "EvalProtocol", "get_protocol", "get_dataset", "default_root", "PAPER_ROWS", "PAPER_TABLES"]
 
-DATASETS = ("synthetic", "nyu", "euroc", "7scenes", "tum", "folder")
+DATASETS = ("synthetic", "nyu", "euroc", "7scenes", "tum", "rgbd", "folder")
 _SIZES = {"synthetic": (96, 128), "nyu": (256, 320), "euroc": (256, 512), "7scenes": (256, 320),
-          "tum": (256, 320), "folder": (256, 320)}
+          "tum": (256, 320), "rgbd": (256, 320), "folder": (256, 320)}
 
 
 @dataclass(frozen=True)
@@ -49,6 +50,7 @@ _PROTOCOLS = {
     "euroc": EvalProtocol(0.1, 10.0, None, True, note="V2_01, GT from the Vicon scan in the rectified 752x480 image"),
     "7scenes": EvalProtocol(0.1, 10.0, None, True, test_every=30, note="TestSplit sequences, one frame in 30"),
     "tum": EvalProtocol(0.1, 10.0, None, True, test_every=30, note="not in the paper; 7-Scenes-like protocol"),
+    "rgbd": EvalProtocol(0.1, 10.0, None, True, test_every=30, note="your RGB-D sequence; one frame with depth in 30"),
     "synthetic": EvalProtocol(0.1, 20.0, None, True, note="synthetic halls reach ~14 m"),
 }
 
@@ -76,7 +78,8 @@ def default_root(name: str) -> str:
 def get_dataset(name: str, root=None, split: str = "train", height: int | None = None, width: int | None = None,
                 frame_ids=None, **kw):
     """Dataset for ``--data name``. ``kw`` goes to the class (num_scales, color_aug, flip, seed, sequences,
-    scenes, intrinsics, ...); "folder" needs ``root`` (a video or image folder) and ``intrinsics``. ``root`` may be
+    scenes, intrinsics, depth_scale, ...); "folder" needs ``root`` (a video or image folder) and ``intrinsics``, "rgbd"
+    needs ``root`` (an RGB-D sequence folder or a tree of them). ``root`` may be
     ``embedded:<name>``, a clip shipped in the package (:mod:`mi_lib.data.samples`)."""
     if name not in DATASETS:
         raise ValueError(f"unknown dataset {name!r}; expected one of {', '.join(DATASETS)}")
@@ -93,6 +96,13 @@ def get_dataset(name: str, root=None, split: str = "train", height: int | None =
             raise ValueError("--data folder needs --root (a video file or an image folder) and intrinsics")
         from .folder import FolderDataset
         return FolderDataset(root, kw.pop("intrinsics", None), height, width, frame_ids or (0, -1, 1), **kw)
+    if name == "rgbd":  # val stays val: like test, but a sequence without usable depth is no error (rgbd.py)
+        if root is None:
+            raise ValueError("--data rgbd needs --root (an RGB-D sequence folder or a tree of them)")
+        from .rgbd import RGBDDataset
+        if split != "train":
+            kw.setdefault("full_res_gt", True)
+        return RGBDDataset(root, split, height, width, (frame_ids or (0, -1, 1)) if split == "train" else (0,), **kw)
     root = root or default_root(name)
     if split == "val":
         split = "test"
@@ -125,6 +135,7 @@ def _seven_scenes(root, split, height, width, frame_ids, scenes=None, test_every
     if scenes is None:
         scenes = [s for s in SEVEN_SCENES if os.path.isdir(os.path.join(root, s))]
         if not scenes:
+            _refuse_bare_sequence(root)
             raise FileNotFoundError(f"{root}: no 7-Scenes scene folder ({', '.join(SEVEN_SCENES)})")
     scenes = [scenes] if isinstance(scenes, str) else list(scenes)
     unknown = sorted(set(scenes) - set(SEVEN_SCENES))
@@ -139,6 +150,14 @@ def _seven_scenes(root, split, height, width, frame_ids, scenes=None, test_every
     if split == "test":
         ds.items = [(si, i) for si, i in ds.items if ds.sequences[si].extra["frame_numbers"][i] % test_every == 0]
     return ds
+
+
+def _refuse_bare_sequence(root) -> None:
+    """ValueError pointing to ``--data rgbd`` when ``root`` (or a subfolder) is an RGB-D sequence folder."""
+    from .rgbd import is_sequence_dir
+    if is_sequence_dir(root) or any(is_sequence_dir(os.path.join(root, d)) for d in os.listdir(root)):
+        raise ValueError(f"{root}: an RGB-D sequence (frame-XXXXXX.color.png ...) but no 7-Scenes scene folder "
+                         f"({', '.join(SEVEN_SCENES)}); for your own sequence use --data rgbd --root {root}")
 
 
 def _row(*v, keys=("abs_rel", "rmse", "a1", "a2", "a3")):

@@ -10,6 +10,9 @@ Layout: a *scene root* (e.g. ``chess/``) holds ``seq-01/``, ``seq-02/``, ... and
 depth camera's nominal fx = fy = 585, cx = 320, cy = 240 at 640 x 480 (the images are not registered to the depth, so
 expect a few pixels of misalignment on real data).
 
+The frames are parsed by :mod:`mi_lib.data.rgbd` (``--data rgbd``, the same layout without scene names or split
+files, e.g. your own sequence); this module adds the scene roots, split files and the default K.
+
 Frame ids and ``stride`` are positions in the sorted frame list of a sequence (frame numbers may start anywhere).
 Samples follow ``mi_lib.data.common`` (built by ``make_sample``), plus "index" and "scene" (the sequence folder name).
 """
@@ -21,34 +24,17 @@ import re
 
 import numpy as np
 
-from .io import check_intrinsics, parse_intrinsics, read_depth_png, read_matrix_txt, read_rgb, require_dir
+from . import rgbd
+from .io import require_dir
+from .rgbd import INVALID_DEPTH, check_not_partial, is_sequence_dir, list_frames
 from .sequence import Sequence, SequenceDataset
 
 __all__ = ["SEVEN_SCENES_K", "DEPTH_SCALE", "INVALID_DEPTH", "list_frames", "split_sequences", "load_sequence",
            "find_sequences", "read_frame_list", "SevenScenesDataset"]
 
 SEVEN_SCENES_K = np.array([[585.0, 0.0, 320.0], [0.0, 585.0, 240.0], [0.0, 0.0, 1.0]])
-DEPTH_SCALE = 1000.0
-INVALID_DEPTH = (0, 65535)
-_FRAME_RE = re.compile(r"^frame-(\d+)\.color\.png$")
+DEPTH_SCALE = rgbd.DEPTH_SCALE
 _SPLIT_FILES = {"train": "TrainSplit.txt", "val": "ValSplit.txt", "test": "TestSplit.txt"}
-
-
-def _check_not_partial(path: str) -> None:
-    base = os.path.basename(os.path.normpath(path))
-    if base.endswith(".partial") or base.endswith(".old"):
-        raise ValueError(f"{path} is a half-written sequence folder (an interrupted write); delete it and write the "
-                         f"sequences again")
-
-
-def list_frames(seq_dir) -> list[int]:
-    """Sorted frame numbers of the ``frame-XXXXXX.color.png`` files in a sequence folder."""
-    seq_dir = require_dir(seq_dir, "7-Scenes sequence folder")
-    _check_not_partial(seq_dir)
-    nums = sorted(int(m.group(1)) for m in (_FRAME_RE.match(f) for f in os.listdir(seq_dir)) if m)
-    if not nums:
-        raise FileNotFoundError(f"no frame-XXXXXX.color.png files in {seq_dir}")
-    return nums
 
 
 def split_sequences(scene_root, split: str) -> list[str]:
@@ -80,8 +66,8 @@ def find_sequences(root, split: str | None = None) -> list[str]:
     """Sequence folders for ``root``: itself if it holds frames, else the split file's list (``split`` given) or all
     ``seq-*`` subfolders. Half-written ``.seq-XX.partial`` folders are refused when named, ignored otherwise."""
     root = require_dir(root, "7-Scenes folder")
-    _check_not_partial(root)
-    if any(_FRAME_RE.match(f) for f in os.listdir(root)):
+    check_not_partial(root)
+    if is_sequence_dir(root):
         return [root]
     if split is not None:
         return split_sequences(root, split)
@@ -114,49 +100,19 @@ def read_frame_list(path, root) -> list[tuple[str, int]]:
     return out
 
 
-def _intrinsics(seq_dir: str, intrinsics) -> np.ndarray:
-    if intrinsics is not None:
-        return parse_intrinsics(intrinsics)
-    for folder in (seq_dir, os.path.dirname(os.path.normpath(seq_dir))):
-        path = os.path.join(folder, "camera-intrinsics.txt")
-        if os.path.isfile(path):
-            return read_matrix_txt(path, (3, 3))
-    return SEVEN_SCENES_K.copy()
-
-
-def _depth_reader(path):
-    return read_depth_png(path, DEPTH_SCALE, invalid=INVALID_DEPTH)
-
-
 def load_sequence(seq_dir, intrinsics=None, require_depth: bool = True) -> Sequence:
-    """One sequence folder -> :class:`~mi_lib.data.sequence.Sequence` (paths, (N, 4, 4) poses, K at stored size).
+    """One sequence folder -> :class:`~mi_lib.data.sequence.Sequence` (paths, (N, 4, 4) poses, K at stored size),
+    parsed by :func:`mi_lib.data.rgbd.load_sequence` with poses required and the Kinect K as the default.
 
     Raises FileNotFoundError naming the first missing depth / pose file (a half-written folder), ValueError for bad
-    poses or intrinsics that do not fit the images.
+    poses, a depth PNG that is not 16-bit, or intrinsics that do not fit the images. Depth paths are kept only
+    when every frame has one.
     """
-    seq_dir = os.fspath(seq_dir)
-    nums = list_frames(seq_dir)
-    files = set(os.listdir(seq_dir))
-    stems = [f"frame-{n:06d}" for n in nums]
-    need = [".pose.txt"] + ([".depth.png"] if require_depth else [])
-    for ext in need:
-        missing = [s + ext for s in stems if s + ext not in files]
-        if missing:
-            raise FileNotFoundError(f"{os.path.join(seq_dir, missing[0])} not found ({len(missing)} of {len(stems)} "
-                                    f"frames lack {ext}; half-written or incomplete sequence folder?)")
-    poses = np.stack([read_matrix_txt(os.path.join(seq_dir, s + ".pose.txt"), (4, 4)) for s in stems])
-    bad = ~np.isfinite(poses).all(axis=(1, 2)) | ~(np.abs(poses[:, 3] - [0, 0, 0, 1]) < 1e-6).all(axis=1)
-    if bad.any():
-        raise ValueError(f"{os.path.join(seq_dir, stems[int(np.argmax(bad))] + '.pose.txt')}: not a finite rigid "
-                         f"4x4 transform with last row 0 0 0 1")
-    K = _intrinsics(seq_dir, intrinsics)
-    h, w = read_rgb(os.path.join(seq_dir, stems[0] + ".color.png")).shape[:2]
-    check_intrinsics(K, w, h, source=f"intrinsics for {seq_dir}")
-    has_depth = all(s + ".depth.png" in files for s in stems)
-    depth = [os.path.join(seq_dir, s + ".depth.png") for s in stems] if has_depth else None
-    return Sequence(name=os.path.basename(os.path.normpath(seq_dir)),
-                    rgb=[os.path.join(seq_dir, s + ".color.png") for s in stems], K=K, poses=poses, depth=depth,
-                    depth_reader=_depth_reader, extra={"frame_numbers": nums, "path": seq_dir, "size": (h, w)})
+    seq = rgbd.load_sequence(seq_dir, intrinsics, DEPTH_SCALE, require_depth=require_depth, require_poses=True,
+                             default_K=SEVEN_SCENES_K, invalid=INVALID_DEPTH)
+    if seq.depth is not None and None in seq.depth:
+        seq.depth = None
+    return seq
 
 
 class SevenScenesDataset(SequenceDataset):
