@@ -15,19 +15,17 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
 
 __all__ = ["probe_config", "scale_probe", "draw_scale_probe"]
 
 
 def probe_config(rooms: int = 8, frames: int = 20, height: int = 64, width: int = 96, seed: int = 0):
-    """The demo recipe with the probe's switches (see the module docstring), ``rooms`` training rooms."""
+    """The demo recipe with the scale stage's switches (:data:`mi_lib.scale_stage.STAGE_SWITCHES`), ``rooms``
+    training rooms of ``frames`` frames."""
     from ..config import resolve
-    over = {"model.oracle_pose": True, "model.rel_normalize": True, "model.scale_head": "log",
-            "model.scale_fc_act": "leaky", "model.scale_dropout": 0.0, "model.init_depth": 2.5,
-            "data.num_scenes": rooms, "data.frames_per_scene": frames, "data.height": height, "data.width": width,
-            "train.gamma": 0.0, "train.seed": seed}
-    return resolve(None, "demo_synthetic", [f"{k}={v}" for k, v in over.items()])
+    from ..scale_stage import stage_config
+    over = {"model.init_depth": 2.5, "data.height": height, "data.width": width}
+    return stage_config(resolve(None, "demo_synthetic", [f"{k}={v}" for k, v in over.items()]), rooms, frames, seed)
 
 
 def _gt_median(sample) -> float:
@@ -48,58 +46,33 @@ def _probe_set(ds, per_room: int = 1):
 
 def scale_probe(steps: int = 200, rooms: int = 8, frames: int = 20, lr: float = 3e-3, log_every: int = 10,
                 test_rooms: int = 4, per_room: int = 4, seed: int = 0, progress: bool = True) -> dict:
-    """Train only a fresh scale network, GT poses, frozen shipped depth shape (module docstring).
+    """The scale stage (:mod:`mi_lib.scale_stage`) on the shipped ``full`` model, small: ``rooms`` training rooms,
+    constant ``lr``, S of one probe image per room followed over the steps.
 
     Returns {"steps" (K,), "S" (K, rooms) metres of one probe image per room over the steps, "gt" (rooms,) their
     GT median depth, "train_S"/"train_gt"/"train_room" and "test_S"/"test_gt"/"test_room" (``per_room`` images of
-    each training / unseen test room, after training), "loss" (K,) photometric, "config", "model"}.
+    each training / unseen test room, after training), "loss" (K,) photometric (mean since the previous point),
+    "config", "model"}.
     """
-    from .. import losses
-    from ..checkpoint import build_model, load_pretrained
-    from ..data.loader import EpochSampler, make_dataset, make_loader
+    from ..config import apply_overrides
+    from ..data.loader import make_dataset
+    from ..data.synthetic import SyntheticDataset
+    from ..scale_stage import scale_model, train_scale
     from ..train import seed_everything
     cfg = probe_config(rooms, frames, seed=seed)
     seed_everything(seed)
-    model = build_model(cfg)
-    shipped, _ = load_pretrained("full")
-    for name in ("depth_encoder", "depth_decoder"):  # the learned shape, frozen
-        getattr(model, name).load_state_dict(getattr(shipped, name).state_dict())
-        getattr(model, name).requires_grad_(False)
-    opt = torch.optim.Adam(model.scale_net.parameters(), lr=lr)
+    model = scale_model(cfg, "full")  # the fresh scale net's init is the first draw after the seed
     train_set = make_dataset(cfg, "train")
-    from ..config import apply_overrides
-    plain = apply_overrides(probe_config(rooms, frames, seed=seed), {"data.color_aug": False, "data.flip": False})
-    plain_train = make_dataset(plain, "train")  # unaugmented
+    plain_train = make_dataset(apply_overrides(cfg, {"data.color_aug": False, "data.flip": False}), "train")
     probe_x, probe_gt, _ = _probe_set(plain_train)  # one image per room, followed over the steps
-    weights = dict(frame_ids=cfg.model.frame_ids, scales=cfg.model.scales, tau=cfg.train.tau, gamma=0.0,
-                   alpha=cfg.train.alpha, v1_multiscale=cfg.model.v1_multiscale)
-    hist_s, hist_S, hist_loss, step, epoch = [], [], [], 0, 0
-    bar = tqdm(total=steps, desc="scale probe", disable=not progress)
-    while step < steps:
-        sampler = EpochSampler(len(train_set), seed)
-        sampler.set_epoch(epoch)
-        for batch in make_loader(train_set, sampler, cfg.train.batch_size, 0, epoch, seed):
-            model.train()
-            model.depth_encoder.eval(), model.depth_decoder.eval()  # frozen: BN statistics stay the shipped ones
-            terms = losses.total(batch, model(batch, compute_source_depth=False), **weights)
-            opt.zero_grad(set_to_none=True)
-            terms["loss"].backward()
-            opt.step()
-            step += 1
-            bar.update(1)
-            if step % log_every == 0 or step == steps:
-                with torch.no_grad():
-                    hist_S.append(model.eval().depth_forward(probe_x)["scale"][:, 0].numpy())
-                hist_s.append(step), hist_loss.append(float(terms["photometric"].detach()))
-            if step >= steps:
-                break
-        epoch += 1
-    bar.close()
-    from ..data.synthetic import SyntheticDataset
+    hist_S = []
+    log = train_scale(model, cfg, steps, lr=lr, decay_at=None, log_every=log_every, progress=progress,
+                      desc="scale probe", train_set=train_set,
+                      callback=lambda step, m: hist_S.append(m.depth_forward(probe_x)["scale"][:, 0].numpy()))
     test_ds = SyntheticDataset(split="test", num_scenes=test_rooms, frames_per_scene=frames, height=cfg.data.height,
                                width=cfg.data.width, mode=cfg.data.mode, frame_ids=(0,), seed=seed, **cfg.data.extra)
-    out = {"steps": np.array(hist_s), "S": np.stack(hist_S), "gt": probe_gt, "loss": np.array(hist_loss),
-           "config": cfg, "model": model}
+    out = {"steps": np.array([r["step"] for r in log]), "S": np.stack(hist_S), "gt": probe_gt,
+           "loss": np.array([r["photometric"] for r in log]), "config": cfg, "model": model}
     for name, ds in (("train", plain_train), ("test", test_ds)):
         x, gt, room = _probe_set(ds, per_room)
         with torch.no_grad():
