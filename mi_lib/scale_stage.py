@@ -27,6 +27,7 @@ equal those before, up to the normalisation); ``mi_lib.scale_report`` and one da
 from __future__ import annotations
 
 import argparse
+import copy
 import shlex
 import sys
 from pathlib import Path
@@ -50,7 +51,7 @@ def stage_config(cfg: Config, rooms: int | None = None, frames: int | None = Non
     for key, v in (("data.num_scenes", rooms), ("data.frames_per_scene", frames), ("train.seed", seed)):
         if v is not None:
             over[key] = v
-    return apply_overrides(cfg, over)
+    return apply_overrides(copy.deepcopy(cfg), over)
 
 
 def scale_model(cfg: Config, trained) -> torch.nn.Module:
@@ -124,12 +125,12 @@ def _save_run(out: Path, model, cfg: Config, log: list[dict], command: str) -> P
     from .checkpoint import save_checkpoint
     from .config import config_to_dict
     from .logging import MetricsLog
-    saved = apply_overrides(cfg, {"model.oracle_pose": False})
+    saved = apply_overrides(copy.deepcopy(cfg), {"model.oracle_pose": False})
     out.mkdir(parents=True, exist_ok=True)
     save_checkpoint(out / "last.pt", model, saved, step=log[-1]["step"] if log else 0)
-    with MetricsLog(out / "log.csv") as ml:
-        for row in log:
-            ml.write(row)
+    ml = MetricsLog(out / "log.csv", upto_step=0)  # a new log
+    for row in log:
+        ml.write(**row)
     (out / "config.yaml").write_text(yaml.safe_dump(config_to_dict(saved), sort_keys=False))
     (out / "command.txt").write_text(command + "\n")
     return out / "last.pt"
@@ -144,16 +145,18 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--rooms", type=int, default=None, help="training rooms (default: the model's config)")
+    ap.add_argument("--frames", type=int, default=None, help="frames per training room (default: the model's config)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--export", default=None, help="also export a small shipped model into this folder")
     a = ap.parse_args(argv)
     from .checkpoint import export_checkpoint, load_model, load_pretrained
     from .train import seed_everything
     try:
-        if a.steps < 1 or a.lr <= 0 or (a.rooms is not None and a.rooms < 1):
-            raise ValueError(f"--steps, --lr and --rooms must be positive; got {a.steps}, {a.lr}, {a.rooms}")
+        if a.steps < 1 or not a.lr > 0 or any(v is not None and v < 1 for v in (a.rooms, a.frames)):
+            raise ValueError(f"--steps, --lr, --rooms and --frames must be positive; got {a.steps}, {a.lr}, "
+                             f"{a.rooms}, {a.frames}")
         trained, cfg = load_model(a.checkpoint) if a.checkpoint else (a.shipped, load_pretrained(a.shipped)[1])
-        cfg = stage_config(cfg, rooms=a.rooms, seed=a.seed)
+        cfg = stage_config(cfg, rooms=a.rooms, frames=a.frames, seed=a.seed)
         seed_everything(a.seed)
         model = scale_model(cfg, trained)
         log = train_scale(model, cfg, a.steps, lr=a.lr)
