@@ -5,8 +5,12 @@
 
 A thin CLI over ``mi_lib.data.synthetic.write_sequences``: one ``seq-XX`` folder per scene (frame-XXXXXX.color.png,
 .depth.png uint16 mm, .pose.txt camera-to-world, camera-intrinsics.txt), each written under a hidden temporary name
-and renamed when complete, then ``<Split>Split.txt`` and ``synthetic.json``. Read it back with
-``mi_lib.data.sevenscenes.SevenScenesDataset(DIR, height=H, width=W)``. User errors: one line on stderr, exit 2.
+and renamed when complete, then ``<Split>Split.txt`` and, last, the manifest ``synthetic.json``. Until the write is
+complete the folder holds ``.synthetic.incomplete.json`` and the reader refuses it (after Ctrl-C or a kill, re-run with
+``--overwrite``); ``--overwrite`` also removes the ``seq-XX`` folders of an earlier write (listed in its manifest) that
+this one does not make, so a folder never mixes two writes. Read it back with
+``mi_lib.data.sevenscenes.SevenScenesDataset(DIR, height=H, width=W)``. User errors: one line on stderr, exit 2;
+Ctrl-C: one line, exit 130.
 """
 from __future__ import annotations
 
@@ -37,7 +41,8 @@ def main(argv=None) -> int:
     p.add_argument("--stride", type=int, default=None, help="keep every n-th rendered frame (mode default 2)")
     p.add_argument("--trans-per-frame", type=float, default=None, help="metres per rendered frame")
     p.add_argument("--rot-per-frame", type=float, default=None, help="median degrees per rendered frame")
-    p.add_argument("--overwrite", action="store_true", help="replace existing seq-XX folders")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace existing seq-XX folders (and remove those of an earlier write not made again)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     a = p.parse_args(argv)
     paths = write_sequences(a.out, a.scenes, a.frames, a.height, a.width, mode=a.mode, seed=a.seed, split=a.split,
@@ -51,7 +56,8 @@ def cli(argv=None) -> None:
     try:
         code = main(argv)
     except KeyboardInterrupt:
-        print("make_synthetic: interrupted; completed sequences are kept, re-run with --overwrite", file=sys.stderr)
+        print("make_synthetic: interrupted; the folder is marked incomplete (readers refuse it): re-run with "
+              "--overwrite", file=sys.stderr)
         sys.exit(130)
     except (ValueError, FileNotFoundError, NotADirectoryError, PermissionError) as e:
         print(f"make_synthetic: error: {str(e).splitlines()[0] if str(e) else type(e).__name__}", file=sys.stderr)

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import os
 import random
+import re
 import tempfile
 from pathlib import Path
 
@@ -13,11 +14,39 @@ from .config import Config, config_from_dict, config_to_dict
 
 __all__ = ["atomic_save", "save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state", "build_model",
            "load_model", "shipped_checkpoint", "load_pretrained", "export_checkpoint", "CheckpointError",
-           "load_pose_state"]
+           "load_pose_state", "NonFiniteWeights", "nonfinite_keys", "remove_stale_temp_files"]
+
+# temporary files a killed save leaves in a run folder: atomic_save's ``.<name>.<8 random chars>.tmp`` of last.pt and
+# step_NNNNNN.pt, train's ``.config.yaml.tmp`` and MetricsLog's ``log.csv.tmp``
+_STALE_TMP = re.compile(r"^(\.(last|step_\d+)\.pt\.[a-z0-9_]{8}\.tmp|\.config\.yaml\.tmp|log\.csv\.tmp)$")
 
 
 class CheckpointError(ValueError):
     """A checkpoint that is missing or does not fit the model (the message says which keys differ)."""
+
+
+class NonFiniteWeights(RuntimeError):
+    """Weights holding NaN or inf (a diverged run): such a checkpoint is never written."""
+
+
+def nonfinite_keys(state: dict) -> list[str]:
+    """Names of the floating-point tensors of ``state`` (a state dict, or named parameters) holding NaN or inf."""
+    items = [(k, v.detach()) for k, v in state.items() if v.is_floating_point()]
+    if not items:
+        return []
+    ok = torch.stack([torch.isfinite(v).all() for _, v in items]).tolist()  # one device sync
+    return [k for (k, _), good in zip(items, ok) if not good]
+
+
+def remove_stale_temp_files(folder) -> list[str]:
+    """Delete the temporary files that a save killed mid-write left in run folder ``folder`` (names matching
+    ``_STALE_TMP`` only; nothing else is touched). Call it holding the folder's run lock. Returns the names removed."""
+    folder = Path(folder)
+    names = sorted(p.name for p in folder.iterdir() if _STALE_TMP.match(p.name) and p.is_file()) \
+        if folder.is_dir() else []
+    for name in names:
+        (folder / name).unlink(missing_ok=True)
+    return names
 
 
 def atomic_save(obj, path) -> None:
@@ -59,9 +88,17 @@ def set_rng_state(state: dict) -> None:
 
 def save_checkpoint(path, model, config: Config, optimizer=None, scheduler=None, epoch: int = 0, step: int = 0,
                     extra: dict | None = None) -> None:
-    """Everything needed to resume exactly: weights, optimiser, scheduler, RNG states, epoch/step, resolved config."""
+    """Everything needed to resume exactly: weights, optimiser, scheduler, RNG states, epoch/step, resolved config.
+
+    Raises NonFiniteWeights (and writes nothing, so ``path`` keeps its last good contents) when a parameter or buffer
+    holds NaN or inf."""
     module = model.module if hasattr(model, "module") else model
-    obj = {"model": module.state_dict(), "config": config_to_dict(config), "epoch": epoch, "step": step,
+    state = module.state_dict()
+    bad = nonfinite_keys(state)
+    if bad:
+        raise NonFiniteWeights(f"{len(bad)} weight tensors hold NaN or inf at step {step} (e.g. {bad[0]}): "
+                               f"{path} not written")
+    obj = {"model": state, "config": config_to_dict(config), "epoch": epoch, "step": step,
            "rng": rng_state(), "format": "mi_lib-1"}
     if optimizer is not None:
         obj["optimizer"] = optimizer.state_dict()

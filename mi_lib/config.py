@@ -211,7 +211,12 @@ def load_config_file(path_or_name: str) -> dict:
         if not cand.is_file():
             raise FileNotFoundError(f"config file {path_or_name!r} not found (shipped: {', '.join(list_config_files())})")
         p = Path(str(cand))
-    d = yaml.safe_load(p.read_text()) or {}
+    try:
+        d = yaml.safe_load(p.read_text()) or {}
+    except yaml.YAMLError as e:  # one line: where, and what the parser expected
+        mark = getattr(e, "problem_mark", None)
+        where = f" line {mark.line + 1}, column {mark.column + 1}:" if mark else ""
+        raise ValueError(f"{p}:{where} not valid YAML ({getattr(e, 'problem', None) or 'syntax error'})") from None
     if not isinstance(d, dict):
         raise ValueError(f"{p}: expected a mapping with model/train/data sections")
     if "base" in d:
@@ -283,12 +288,18 @@ CHECKS: dict[str, tuple] = {
 
 def check_config(cfg: Config) -> Config:
     """Refuse values that would train nonsense or crash mid-run: raise ValueError with one line naming the first
-    bad key and its value (e.g. ``train.lr = -0.001: must be > 0``). Returns ``cfg`` unchanged when all pass."""
+    bad key and its value (e.g. ``train.lr = -0.001: must be > 0``; any NaN or infinite float, e.g. ``train.lr =
+    inf: must be a finite number``). Returns ``cfg`` unchanged when all pass."""
     for key, (ok, must) in CHECKS.items():
         section, name = key.split(".")
         value = getattr(getattr(cfg, section), name)
         if not ok(value):
             raise ValueError(f"config {key} = {value!r}: must be {must}")
+    for section in ("model", "train", "data"):  # +-inf passes the range tests above (lr = inf diverges at step 1)
+        for f in dataclasses.fields(getattr(cfg, section)):
+            value = getattr(getattr(cfg, section), f.name)
+            if isinstance(value, float) and not abs(value) < float("inf"):
+                raise ValueError(f"config {section}.{f.name} = {value!r}: must be a finite number")
     if cfg.model.max_depth <= cfg.model.min_depth:
         raise ValueError(f"config model.max_depth = {cfg.model.max_depth!r}: must be > model.min_depth "
                          f"({cfg.model.min_depth!r})")

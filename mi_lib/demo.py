@@ -139,7 +139,8 @@ def run_demo(out_dir="runs/demo", minutes: float = 6.0, from_scratch: bool = Fal
     score the result next to the constant-depth reference, write ``out_dir``/metrics.json and figures.
 
     Returns {"rows": the metrics.json rows, "summary": train's summary, "better": beats the reference,
-    "bar_seconds": the budget bar's final position in seconds (None without a time budget)}.
+    "bar_seconds": the budget bar's final position in seconds (None without a time budget)}. Ctrl-C during training
+    (which saves the checkpoint and stops) raises KeyboardInterrupt: nothing is evaluated or written after it.
     """
     out = Path(out_dir)
     over = {"train.out_dir": str(out / "train"), "train.max_minutes": minutes, "train.max_steps": 0,
@@ -166,6 +167,8 @@ def run_demo(out_dir="runs/demo", minutes: float = 6.0, from_scratch: bool = Fal
         before = evaluate_depth_model(shipped, test, protocol, max_samples=eval_samples, progress=progress)["model"]
         del shipped
     summary, bar_seconds = _train(cfg, minutes, progress)
+    if summary["stopped"] == "interrupted":
+        raise KeyboardInterrupt(f"after {_steps(summary['step'])} (checkpoint {_shown(summary['checkpoint'])})")
     model = summary["model"].eval()
     res = evaluate_depth_model(model, test, protocol, max_samples=eval_samples, keep_predictions=4,
                                progress=progress)
@@ -207,6 +210,10 @@ def main(argv=None) -> int:
     except (ValueError, FileNotFoundError, CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as e:  # Ctrl-C: one line, no evaluation of a half-trained model, exit 130
+        print(f"demo: interrupted{' ' + str(e) if str(e) else ''}; nothing evaluated, no metrics written",
+              file=sys.stderr)
+        return 130
     return 0
 
 

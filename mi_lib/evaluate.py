@@ -1,7 +1,8 @@
 """Evaluation with the paper's protocol (Sec. 4): per-image median scaling, depth caps and crops per dataset, the
 metrics table in the paper's layout, pose evaluation (ATE, RPE m, RPE deg; appendix "Odometry Evaluation").
 
-``python -m mi_lib.evaluate --checkpoint runs/x/last.pt --data synthetic [--root DIR] [--out runs/x/eval]``
+``python -m mi_lib.evaluate --checkpoint runs/x/last.pt --data synthetic [--root DIR] [--out DIR]`` (default
+``--out``: ``runs/eval/<run>`` under the working directory, never beside the checkpoint, which may lie in the package)
 """
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ from tqdm.auto import tqdm
 from .metrics import average_errors, compute_ate, compute_rpe, evaluate_depth
 
 __all__ = ["Protocol", "protocol_for", "evaluate_depth_model", "evaluate_poses", "format_table", "main",
-           "TABLE_COLUMNS"]
+           "TABLE_COLUMNS", "default_out"]
 
 TABLE_COLUMNS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
 
@@ -129,21 +130,41 @@ def write_json(obj, path) -> None:
     os.replace(tmp, path)
 
 
+def default_out(checkpoint) -> Path:
+    """``evaluate``'s folder without ``--out``: ``runs/eval/<run>`` relative to the working directory, ``<run>`` the
+    checkpoint's folder name (plus ``_<stem>`` unless it is last.pt / model.pt). Never beside the checkpoint: the
+    shipped ones lie inside the installed package (mi_lib/checkpoints/<name>/model.pt -> runs/eval/<name>)."""
+    p = Path(checkpoint).resolve()
+    run = p.parent.name if p.stem in ("last", "model") else f"{p.parent.name}_{p.stem}"
+    return Path("runs") / "eval" / run
+
+
+def _check_counts(a) -> None:
+    """ValueError for a negative ``--max-samples`` (0 means all) or ``--figures``."""
+    for flag, value in (("--max-samples", a.max_samples), ("--figures", a.figures)):
+        if value < 0:
+            raise ValueError(f"{flag} must be >= 0{' (0: every sample)' if flag == '--max-samples' else ''}; "
+                             f"got {value}")
+
+
 def main(argv=None) -> int:
     from .checkpoint import CheckpointError, load_model
     from .config import apply_overrides
     from .data.loader import make_dataset
+    from .runlock import check_writable
     p = argparse.ArgumentParser(prog="python -m mi_lib.evaluate", description=__doc__.splitlines()[0])
     p.add_argument("--checkpoint", required=True)
     p.add_argument("--data", default=None, help="dataset name (default: the checkpoint's)")
     p.add_argument("--root", default=None)
     p.add_argument("--split", default="test")
-    p.add_argument("--max-samples", type=int, default=0)
-    p.add_argument("--out", default=None, help="folder for metrics.json and figures (default: beside the checkpoint)")
+    p.add_argument("--max-samples", type=int, default=0, help="images to score (0: the whole split)")
+    p.add_argument("--out", default=None, help="folder for metrics.json and figures (default: runs/eval/<run>)")
     p.add_argument("--figures", type=int, default=4, help="qualitative figures to write")
     a = p.parse_args(argv)
     try:
+        _check_counts(a)
         model, cfg = load_model(a.checkpoint)
+        out = check_writable(a.out or default_out(a.checkpoint), "--out folder")
         if a.data:
             apply_overrides(cfg, {"data.name": a.data})
         if a.root:
@@ -152,7 +173,7 @@ def main(argv=None) -> int:
         ds = make_dataset(cfg, a.split)
         res = evaluate_depth_model(model, ds, protocol_for(cfg.data.name), max_samples=a.max_samples,
                                    keep_predictions=a.figures)
-    except (ValueError, FileNotFoundError, CheckpointError) as e:
+    except (ValueError, OSError, CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     rows = {cfg.preset: res["model"], "constant_depth": res["constant_depth"]}
@@ -163,13 +184,16 @@ def main(argv=None) -> int:
     except ImportError:
         pass
     print(format_table(rows, title=f"{cfg.data.name} {a.split}, {res['n']} images, median-scaled"))
-    out = Path(a.out or Path(a.checkpoint).parent / "eval")
-    write_json({cfg.preset: res["model"], "constant_depth": res["constant_depth"], "n": res["n"]},
-               out / "metrics.json")
-    if res["predictions"]:
-        from .viz import save_depth_figures
-        save_depth_figures(res["predictions"], out / "figures")
-    print(f"wrote {out / 'metrics.json'}")
+    try:
+        write_json({cfg.preset: res["model"], "constant_depth": res["constant_depth"], "n": res["n"]},
+                   out / "metrics.json")
+        if res["predictions"]:
+            from .viz import save_depth_figures
+            save_depth_figures(res["predictions"], out / "figures")
+    except OSError as e:  # e.g. a full disk
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {out / 'metrics.json'}" + (f" and {out / 'figures'}" if res["predictions"] else ""))
     return 0
 
 

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-__all__ = ["predict_image", "frame_names", "iter_frames", "predict_path", "main"]
+__all__ = ["predict_image", "frame_names", "iter_frames", "predict_path", "depth_to_mm", "write_depth_pngs", "main"]
 
 IMAGE_EXT = {".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".tif", ".tiff"}
 VIDEO_EXT = {".mp4", ".avi", ".mov", ".mkv", ".webm"}
@@ -51,12 +51,16 @@ def frame_names(files) -> list[str]:
 
 
 def iter_frames(path):
-    """Yield (name, RGB uint8) from an image file, a folder of images (sorted) or a video file."""
+    """Yield (name, RGB uint8) from an image file, a folder of images (sorted; ``*.depth.png`` skipped) or a video."""
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"input not found: {path}")
     if path.is_dir():
-        files = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_EXT)
+        from .data.folder import split_depth_images
+        files, depth = split_depth_images(sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_EXT))
+        if depth:  # an RGB-D sequence folder (7-Scenes layout): its *.depth.png are GT, not frames
+            print(f"note: {path}: skipping {len(depth)} depth images (*.depth.png); predicting the {len(files)} "
+                  f"colour frames", file=sys.stderr)
         if not files:
             raise ValueError(f"no images ({', '.join(sorted(IMAGE_EXT))}) in folder {path}")
     elif path.suffix.lower() in VIDEO_EXT:
@@ -103,8 +107,28 @@ def predict_path(model, path, out_dir, height: int, width: int, device="cpu", pr
     return n
 
 
+def depth_to_mm(depth: np.ndarray) -> np.ndarray:
+    """(H, W) float depth in metres -> (H, W) uint16 millimetres (the 7-Scenes / ``--data rgbd`` depth PNG units);
+    non-finite or non-positive -> 0 (invalid), clipped to 65534 (65535 is 7-Scenes' other invalid value)."""
+    d = np.nan_to_num(np.asarray(depth, dtype=np.float64), nan=0.0, posinf=0.0, neginf=0.0)
+    return np.clip(np.round(d * 1000.0), 0, 65534).astype(np.uint16)
+
+
+def write_depth_pngs(out_dir, name: str, depth: np.ndarray) -> tuple[Path, Path]:
+    """Write ``<name>_depth.png`` (colourised, :func:`mi_lib.viz.colorize_depth`) and ``<name>_depth_mm.png``
+    (16-bit millimetres, :func:`depth_to_mm`) of an (H, W) depth in metres into ``out_dir``, each atomically."""
+    from .data.io import write_png
+    from .viz import colorize_depth
+    out = Path(out_dir)
+    colour, mm = out / f"{name}_depth.png", out / f"{name}_depth_mm.png"
+    write_png(colour, colorize_depth(depth))
+    write_png(mm, depth_to_mm(depth))
+    return colour, mm
+
+
 def main(argv=None) -> int:
     from .checkpoint import CheckpointError, load_model, shipped_checkpoint
+    from .runlock import check_writable
     p = argparse.ArgumentParser(prog="python -m mi_lib.predict", description=__doc__.splitlines()[0])
     p.add_argument("path", help="an image, a folder of images, or a video")
     p.add_argument("--checkpoint", default=None, help="a checkpoint from mi_lib.train")
@@ -118,8 +142,9 @@ def main(argv=None) -> int:
         model, cfg = load_model(ckpt)
         device = "cuda" if torch.cuda.is_available() else "cpu"
         model.to(device)
+        check_writable(a.out, "--out folder")
         n = predict_path(model, a.path, a.out, a.height or cfg.data.height, a.width or cfg.data.width, device)
-    except (ValueError, FileNotFoundError, CheckpointError) as e:
+    except (ValueError, OSError, CheckpointError) as e:  # OSError: e.g. a full disk while writing
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(f"wrote {n} depth maps to {a.out}")

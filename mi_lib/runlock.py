@@ -12,7 +12,7 @@ import socket
 import sys
 from pathlib import Path
 
-__all__ = ["run_lock", "LOCK_NAME"]
+__all__ = ["run_lock", "LOCK_NAME", "check_writable"]
 
 LOCK_NAME = ".lock"
 
@@ -48,10 +48,23 @@ def _try_create(path: Path) -> bool:
     return True
 
 
+def check_writable(folder, what: str = "output folder") -> Path:
+    """Create ``folder`` (with its parents) and check that this process may write into it. ValueError in one line
+    naming it when not (a path below a file, no permission, a read-only file system). Returns it as a Path."""
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ValueError(f"cannot write to the {what} {folder}: {e.strerror or e}") from None
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise ValueError(f"cannot write to the {what} {folder}: permission denied or a read-only file system")
+    return folder
+
+
 def acquire(out_dir) -> Path:
-    """Take ``out_dir/.lock`` (creating ``out_dir``), taking over a stale one; ValueError if a live run holds it."""
-    path = Path(out_dir) / LOCK_NAME
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Take ``out_dir/.lock`` (creating ``out_dir``), taking over a stale one; ValueError if a live run holds it or
+    ``out_dir`` cannot be written."""
+    path = check_writable(out_dir, "output folder (--out / train.out_dir)") / LOCK_NAME
     for _ in range(2):
         if _try_create(path):
             return path

@@ -2,7 +2,8 @@
 
 ``python -m mi_lib.train --preset full --config nyu_full --set train.batch_size=8 ...`` (thin CLI over ``train``).
 Checkpoints are atomic and resume exactly (weights, optimiser, scheduler, RNG, epoch/step, data order); Ctrl-C
-saves and exits; a non-finite loss stops with the step and term named. ``torchrun --nproc_per_node=N -m
+saves and exits; a non-finite loss stops with the step and term named, and non-finite weights are never saved (the
+run stops naming the step and the last good checkpoint, from which it resumes). ``torchrun --nproc_per_node=N -m
 mi_lib.train ...`` trains data-parallel (DistributedSampler-style sharding, rank-0 logging and checkpoints).
 """
 from __future__ import annotations
@@ -23,8 +24,8 @@ import yaml
 from tqdm.auto import tqdm
 
 from . import losses
-from .checkpoint import (CheckpointError, build_model, load_checkpoint, load_pose_state, load_state_strict,
-                         save_checkpoint, set_rng_state)
+from .checkpoint import (CheckpointError, NonFiniteWeights, build_model, load_checkpoint, load_pose_state,
+                         load_state_strict, nonfinite_keys, remove_stale_temp_files, save_checkpoint, set_rng_state)
 from .config import Config, check_config, config_from_dict, config_to_dict, resolve
 from .data.loader import EpochSampler, make_dataset, make_loader, to_device
 from .logging import MetricsLog
@@ -74,6 +75,48 @@ class NonFiniteLoss(RuntimeError):
     pass
 
 
+def _last_good_text(last_good) -> str:
+    """``last_good`` (path, step) or None -> the end of a divergence message: where to resume from."""
+    if last_good is None:
+        return "no good checkpoint was saved before it (nothing to resume from)"
+    return f"the last good checkpoint is {last_good[0]} (step {last_good[1]})"
+
+
+def _save(path, last_good, model, cfg, optimizer, scheduler, epoch: int, step: int):
+    """``save_checkpoint``, refused with NonFiniteWeights naming ``last_good`` when a weight is NaN or inf (``path``
+    keeps its last good contents). Returns the new last good (path, step)."""
+    try:
+        save_checkpoint(path, model, cfg, optimizer, scheduler, epoch, step)
+    except NonFiniteWeights as e:
+        raise NonFiniteWeights(f"the run diverged: {e}; {_last_good_text(last_good)}") from None
+    return path, step
+
+
+def _check_weights(model, step: int, lr: float, last_good) -> None:
+    """NonFiniteWeights naming ``step`` when an optimiser step left a parameter NaN or inf (before the next forward
+    pass turns it into a confusing depth error)."""
+    bad = nonfinite_keys(dict(model.named_parameters()))
+    if bad:
+        raise NonFiniteWeights(f"non-finite weights after step {step} ({len(bad)} tensors, e.g. {bad[0]}): the "
+                               f"optimiser step diverged (learning rate {lr:g} too high?); nothing saved; "
+                               f"{_last_good_text(last_good)}")
+
+
+def _write_config(out: Path, cfg: Config) -> None:
+    """``out/config.yaml``, atomically; written only once the run has started (a failed start keeps the old one)."""
+    tmp = out / ".config.yaml.tmp"
+    tmp.write_text(yaml.safe_dump(config_to_dict(cfg), sort_keys=False))
+    os.replace(tmp, out / "config.yaml")
+
+
+def _clean_temp_files(out_dir) -> None:
+    """Remove the temporary files a save killed mid-write left in ``out_dir`` (run lock held), in one note."""
+    removed = remove_stale_temp_files(out_dir)
+    if removed:
+        print(f"note: removed {len(removed)} stale temporary files of an interrupted save in {out_dir}: "
+              f"{', '.join(removed)}", file=sys.stderr)
+
+
 def _flat(d: dict, prefix: str = "") -> dict:
     """``{"train": {"lr": 1e-4}}`` -> ``{"train.lr": 1e-4}``."""
     out = {}
@@ -112,10 +155,14 @@ def train(cfg: Config, resume: bool = True, progress: bool = True, callback=None
     ``callback(step, terms)`` is called after every logged step (the notebooks draw live loss curves with it).
     Resumes from ``out_dir/last.pt`` when present and ``resume``. Out-of-range values (``check_config``) raise
     ValueError before anything is written, and so do a folder in use by another run (``out_dir/.lock``,
-    mi_lib/runlock.py) and a resume whose settings differ from the checkpoint's (``check_resume_config``).
+    mi_lib/runlock.py) and a resume whose settings differ from the checkpoint's (``check_resume_config``); a start
+    that fails later (data, init checkpoint) leaves ``config.yaml`` and ``log.csv`` as they were. Weights that
+    turn NaN or inf raise NonFiniteWeights (nothing saved) naming the step and the last good checkpoint.
     """
     check_config(cfg)
-    with run_lock(cfg.train.out_dir, enabled=_dist_info()[1] == 0):
+    with run_lock(cfg.train.out_dir, enabled=_dist_info()[1] == 0) as lock:
+        if lock is not None:
+            _clean_temp_files(cfg.train.out_dir)
         return _train(cfg, resume, progress, callback)
 
 
@@ -149,11 +196,7 @@ def _train(cfg: Config, resume: bool, progress: bool, callback) -> dict:
     ckpt = load_checkpoint(ckpt_path, map_location=device) if resume and ckpt_path.is_file() else None
     if ckpt is not None:
         check_resume_config(ckpt["config"], cfg, ckpt_path)
-    if is_main:
-        out.mkdir(parents=True, exist_ok=True)
-        tmp = out / ".config.yaml.tmp"
-        tmp.write_text(yaml.safe_dump(config_to_dict(cfg), sort_keys=False))
-        os.replace(tmp, out / "config.yaml")
+    last_good = (ckpt_path, ckpt["step"]) if ckpt is not None else None
 
     train_set = make_dataset(cfg, "train")
     val_set = make_dataset(cfg, "val") if tc.val_every >= 0 else None
@@ -183,6 +226,9 @@ def _train(cfg: Config, resume: bool, progress: bool, callback) -> dict:
     if steps_per_epoch == 0:
         raise ValueError(f"the training set has {len(train_set)} samples, fewer than one batch of {tc.batch_size}")
     total = tc.epochs * steps_per_epoch if tc.max_steps <= 0 else min(tc.max_steps, tc.epochs * steps_per_epoch)
+    if is_main:
+        out.mkdir(parents=True, exist_ok=True)
+        _write_config(out, cfg)
     log = MetricsLog(out / "log.csv", upto_step=step) if is_main else None  # a fresh run: a new log
     scaler = torch.amp.GradScaler("cuda", enabled=tc.amp and device.type == "cuda")
     weights = dict(frame_ids=cfg.model.frame_ids, scales=cfg.model.scales, tau=tc.tau, gamma=tc.gamma,
@@ -205,7 +251,7 @@ def _train(cfg: Config, resume: bool, progress: bool, callback) -> dict:
                 for k in ("loss", "photometric", "smoothness", "consistency"):
                     if k in terms and not torch.isfinite(terms[k]):
                         raise NonFiniteLoss(f"non-finite loss at step {step + 1}: term {k!r} = "
-                                            f"{terms[k].item()}; the last good checkpoint is {ckpt_path}")
+                                            f"{terms[k].item()}; {_last_good_text(last_good)}")
                 optimizer.zero_grad(set_to_none=True)
                 if tc.warmup_steps > 0 and step <= tc.warmup_steps:  # on top of the epoch schedule
                     for g, lr in zip(optimizer.param_groups, scheduler.get_last_lr()):
@@ -214,6 +260,7 @@ def _train(cfg: Config, resume: bool, progress: bool, callback) -> dict:
                 scaler.step(optimizer)
                 scaler.update()
                 step += 1
+                _check_weights(model, step, optimizer.param_groups[0]["lr"], last_good)
                 n += 1
                 bar.update(1)
                 for k in LOSS_TERMS:
@@ -231,9 +278,10 @@ def _train(cfg: Config, resume: bool, progress: bool, callback) -> dict:
                 if tc.val_every > 0 and step % tc.val_every == 0 and val_set is not None and is_main:
                     log.write(step=step, epoch=epoch, split="val", **validate(model, val_set, device))
                 if is_main and (step % tc.ckpt_every == 0):
-                    save_checkpoint(ckpt_path, model, cfg, optimizer, scheduler, epoch, step)
+                    last_good = _save(ckpt_path, last_good, model, cfg, optimizer, scheduler, epoch, step)
                 if is_main and tc.keep_every > 0 and step % tc.keep_every == 0:
-                    save_checkpoint(out / f"step_{step:06d}.pt", model, cfg, optimizer, scheduler, epoch, step)
+                    last_good = _save(out / f"step_{step:06d}.pt", last_good, model, cfg, optimizer, scheduler, epoch,
+                                      step)
                 if tc.max_minutes > 0 and time.time() - t_start > tc.max_minutes * 60:
                     stopped = "time budget"
                     raise StopIteration
@@ -251,12 +299,21 @@ def _train(cfg: Config, resume: bool, progress: bool, callback) -> dict:
         stopped = "interrupted"
     finally:
         bar.close()
-    if is_main and stopped != "non-finite":
-        save_checkpoint(ckpt_path, model, cfg, optimizer, scheduler, epoch, step)
+    if is_main:
+        _save(ckpt_path, last_good, model, cfg, optimizer, scheduler, epoch, step)
     if world > 1:
         dist.barrier()
     return {"step": step, "epoch": epoch, "stopped": stopped, "checkpoint": str(ckpt_path),
             "seconds": time.time() - t_start, "model": model}
+
+
+def _check_set_values(items) -> None:
+    """ValueError naming the first ``--set key=value`` whose value is not valid YAML (e.g. ``[1`` without ``]``)."""
+    for item in items:
+        try:
+            yaml.safe_load(item.partition("=")[2])
+        except yaml.YAMLError:
+            raise ValueError(f"--set {item}: the value is not valid YAML (quote it, or close its brackets)") from None
 
 
 def main(argv=None) -> int:
@@ -272,6 +329,7 @@ def main(argv=None) -> int:
                    help="after training, write a small model.pt (no optimiser) with log and config into DIR")
     a = p.parse_args(argv)
     try:
+        _check_set_values(a.set)
         over = list(a.set)
         if a.data:
             over.append(f"data.name={a.data}")
@@ -287,7 +345,7 @@ def main(argv=None) -> int:
             from .checkpoint import export_checkpoint
             cmd = "python -m mi_lib.train " + " ".join(sys.argv[1:] if argv is None else argv)
             print(f"exported {export_checkpoint(summary['checkpoint'], a.export, cmd)}")
-    except (ValueError, FileNotFoundError, CheckpointError, NonFiniteLoss) as e:
+    except (ValueError, OSError, CheckpointError, NonFiniteLoss, NonFiniteWeights) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     if int(os.environ.get("RANK", "0")) == 0:

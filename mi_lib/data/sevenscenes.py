@@ -19,6 +19,7 @@ Samples follow ``mi_lib.data.common`` (built by ``make_sample``), plus "index" a
 from __future__ import annotations
 
 import glob
+import json
 import os
 import re
 
@@ -30,11 +31,46 @@ from .rgbd import INVALID_DEPTH, check_not_partial, is_sequence_dir, list_frames
 from .sequence import Sequence, SequenceDataset
 
 __all__ = ["SEVEN_SCENES_K", "DEPTH_SCALE", "INVALID_DEPTH", "list_frames", "split_sequences", "load_sequence",
-           "find_sequences", "read_frame_list", "SevenScenesDataset"]
+           "find_sequences", "read_frame_list", "SevenScenesDataset", "SYNTHETIC_MANIFEST", "SYNTHETIC_INCOMPLETE",
+           "check_not_incomplete", "read_manifest"]
 
 SEVEN_SCENES_K = np.array([[585.0, 0.0, 320.0], [0.0, 585.0, 240.0], [0.0, 0.0, 1.0]])
 DEPTH_SCALE = rgbd.DEPTH_SCALE
 _SPLIT_FILES = {"train": "TrainSplit.txt", "val": "ValSplit.txt", "test": "TestSplit.txt"}
+SYNTHETIC_MANIFEST = "synthetic.json"  # written last by mi_lib.data.synthetic.write_sequences: the write is complete
+SYNTHETIC_INCOMPLETE = ".synthetic.incomplete.json"  # written first and removed last by it: a write in progress
+
+
+def check_not_incomplete(folder) -> None:
+    """ValueError when ``folder`` is a synthetic write that did not finish (``write_sequences`` was killed, or still
+    runs): its :data:`SYNTHETIC_INCOMPLETE` marker is there, so its sequences may be partial or of two writes."""
+    folder = os.fspath(folder)
+    if os.path.exists(os.path.join(folder, SYNTHETIC_INCOMPLETE)):
+        raise ValueError(f"{folder} is an incomplete synthetic write (interrupted or still running: "
+                         f"{SYNTHETIC_INCOMPLETE} is there); write it again with data_scripts/make_synthetic.py "
+                         f"--overwrite")
+
+
+def read_manifest(folder) -> dict | None:
+    """The :data:`SYNTHETIC_MANIFEST` of a synthetic write (``sequences``, ``mode``, ``height``, ``width``, ...), or
+    None for a folder without one (real 7-Scenes)."""
+    path = os.path.join(os.fspath(folder), SYNTHETIC_MANIFEST)
+    if not os.path.isfile(path):
+        return None
+    try:
+        with open(path) as fh:
+            return json.load(fh)
+    except (OSError, ValueError):
+        raise ValueError(f"{path} is not readable JSON; write the folder again with --overwrite") from None
+
+
+def _check_listed(root: str, seqs: list[str], manifest: dict) -> None:
+    """ValueError for a ``seq-*`` folder of ``root`` that its manifest does not list (not made by that write)."""
+    listed = set(manifest.get("sequences") or {})
+    foreign = [os.path.basename(d) for d in seqs if os.path.basename(d) not in listed]
+    if foreign:
+        raise ValueError(f"{root}: {foreign[0]} is not listed in {SYNTHETIC_MANIFEST} ({', '.join(sorted(listed))}), "
+                         f"so it is not part of that write: move it out, or read with a split file (split=...)")
 
 
 def split_sequences(scene_root, split: str) -> list[str]:
@@ -64,14 +100,20 @@ def split_sequences(scene_root, split: str) -> list[str]:
 
 def find_sequences(root, split: str | None = None) -> list[str]:
     """Sequence folders for ``root``: itself if it holds frames, else the split file's list (``split`` given) or all
-    ``seq-*`` subfolders. Half-written ``.seq-XX.partial`` folders are refused when named, ignored otherwise."""
+    ``seq-*`` subfolders. Half-written ``.seq-XX.partial`` folders are refused when named, ignored otherwise; so is
+    an unfinished synthetic write (:func:`check_not_incomplete`), and all ``seq-*`` of a synthetic write must be
+    listed in its ``synthetic.json``."""
     root = require_dir(root, "7-Scenes folder")
     check_not_partial(root)
     if is_sequence_dir(root):
         return [root]
+    check_not_incomplete(root)
     if split is not None:
         return split_sequences(root, split)
     seqs = sorted(d for d in glob.glob(os.path.join(root, "seq-*")) if os.path.isdir(d))
+    manifest = read_manifest(root)
+    if manifest is not None:
+        _check_listed(root, seqs, manifest)
     if not seqs:
         partial = glob.glob(os.path.join(root, ".seq-*.partial"))
         hint = f" (only half-written folders: {os.path.basename(partial[0])})" if partial else ""
@@ -106,8 +148,9 @@ def load_sequence(seq_dir, intrinsics=None, require_depth: bool = True) -> Seque
 
     Raises FileNotFoundError naming the first missing depth / pose file (a half-written folder), ValueError for bad
     poses, a depth PNG that is not 16-bit, or intrinsics that do not fit the images. Depth paths are kept only
-    when every frame has one.
+    when every frame has one. A sequence of an unfinished synthetic write is refused (:func:`check_not_incomplete`).
     """
+    check_not_incomplete(os.path.dirname(os.path.abspath(os.fspath(seq_dir))))
     seq = rgbd.load_sequence(seq_dir, intrinsics, DEPTH_SCALE, require_depth=require_depth, require_poses=True,
                              default_K=SEVEN_SCENES_K, invalid=INVALID_DEPTH)
     if seq.depth is not None and None in seq.depth:

@@ -7,16 +7,22 @@ Layout under ``out_dir``::
     seq-01/frame-000000.depth.png   uint16 millimetres, 0 = invalid (depth beyond 65.534 m is clipped)
     seq-01/frame-000000.pose.txt    4x4 camera-to-world T_w_c
     seq-01/camera-intrinsics.txt    3x3 K at the written resolution
-    TrainSplit.txt | ValSplit.txt | TestSplit.txt   "sequence1", "sequence2", ... (written last)
-    synthetic.json                  generation parameters
+    TrainSplit.txt | ValSplit.txt | TestSplit.txt   "sequence1", "sequence2", ...
+    synthetic.json                  the manifest: generation parameters and the sequences (written last)
 
 Each sequence is rendered into a hidden ``.seq-XX.partial`` folder and renamed to ``seq-XX`` only when complete, so an
-interrupted run never leaves a folder that looks complete (the reader refuses ``.partial`` folders).
+interrupted run never leaves a folder that looks complete (the reader refuses ``.partial`` folders). The whole write
+is bracketed by ``.synthetic.incomplete.json`` (written first, removed after the manifest): while it is there the
+reader, ``mi_lib.data.sevenscenes``, refuses the folder, so a killed write (or a killed ``overwrite`` that replaced
+only some sequences) is never read back as a dataset. With ``overwrite``, ``seq-XX`` folders that an earlier write
+listed in its manifest (or marker) and this one does not make are removed; no other folder is touched.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import re
 import shutil
 
 import cv2
@@ -24,6 +30,7 @@ import numpy as np
 
 from ..common import check_resolution
 from ..io import write_text
+from ..sevenscenes import SYNTHETIC_INCOMPLETE, SYNTHETIC_MANIFEST
 from .dataset import SyntheticDataset
 from .scene import SPLITS
 from .trajectory import MODES
@@ -36,6 +43,30 @@ SPLIT_FILES = {"train": "TrainSplit.txt", "val": "ValSplit.txt", "test": "TestSp
 def sequence_dir_name(i: int) -> str:
     """0-based sequence index -> 7-Scenes folder name ``seq-01``, ``seq-02``, ..."""
     return f"seq-{i + 1:02d}"
+
+
+def _owned(out_dir: str) -> tuple[set, str | None]:
+    """The ``seq-XX`` names an earlier write into ``out_dir`` made (its manifest's and unfinished marker's
+    ``sequences``) and its split; an unreadable file counts as none (nothing will be deleted on its word)."""
+    names, split = set(), None
+    for fname in (SYNTHETIC_MANIFEST, SYNTHETIC_INCOMPLETE):
+        try:
+            with open(os.path.join(out_dir, fname)) as fh:
+                meta = json.load(fh)
+            names |= {n for n in meta.get("sequences", ()) if re.fullmatch(r"seq-\d{2,}", str(n))}
+            split = split or meta.get("split")
+        except (OSError, ValueError, AttributeError):
+            continue
+    return names, split
+
+
+def _remove_stale(out_dir: str, owned: set, names: list, old_split: str | None, split: str) -> None:
+    """Remove the sequence folders (and split file) of an earlier write that this write (``names``) did not replace."""
+    for n in sorted(owned - set(names)):
+        shutil.rmtree(os.path.join(out_dir, n), ignore_errors=True)
+    if old_split in SPLIT_FILES and old_split != split:
+        with contextlib.suppress(FileNotFoundError):
+            os.remove(os.path.join(out_dir, SPLIT_FILES[old_split]))
 
 
 def _fmt_matrix(M: np.ndarray) -> str:
@@ -84,38 +115,18 @@ def write_sequences(out_dir, num_scenes: int, frames: int, height: int, width: i
     ds = SyntheticDataset(split, num_scenes, frames, height, width, mode, frame_ids=(0,), seed=seed, stride=stride,
                           trans_per_frame=trans_per_frame, rot_per_frame=rot_per_frame, exposure_std=exposure_std,
                           cache=False)
-    os.makedirs(out_dir, exist_ok=True)
+    owned, old_split = _owned(out_dir) if os.path.isdir(out_dir) else (set(), None)
+    marker = os.path.join(out_dir, SYNTHETIC_INCOMPLETE)
+    write_text(marker, json.dumps({"generator": "mi_lib.data.synthetic.write_sequences", "split": old_split or split,
+                                   "sequences": sorted(owned | set(names))}) + "\n")  # the reader refuses until done
     from tqdm.auto import tqdm
     bar = tqdm(total=num_scenes * frames, desc=f"synthetic {split} ({mode})", unit="frame", disable=not progress)
-    written = []
     try:
-        for i, name in enumerate(names):
-            final = os.path.join(out_dir, name)
-            tmp = os.path.join(out_dir, f".{name}.partial")
-            shutil.rmtree(tmp, ignore_errors=True)  # leftovers of an interrupted run
-            os.makedirs(tmp)
-            with open(os.path.join(tmp, "camera-intrinsics.txt"), "w") as fh:
-                fh.write(_fmt_matrix(ds.K))
-            for k in range(frames):
-                rgb, depth = ds.frame(i, k)
-                mm = np.clip(np.round(depth.astype(np.float64) * 1000.0), 0, 65534).astype(np.uint16)
-                stem = os.path.join(tmp, f"frame-{k:06d}")
-                _write_png(stem + ".color.png", rgb)
-                _write_png(stem + ".depth.png", mm)
-                with open(stem + ".pose.txt", "w") as fh:
-                    fh.write(_fmt_matrix(ds.pose(i, k)))
-                bar.update(1)
-            if os.path.exists(final):  # overwrite: swap in the new folder, then remove the old one
-                old = os.path.join(out_dir, f".{name}.old")
-                shutil.rmtree(old, ignore_errors=True)
-                os.replace(final, old)
-                os.replace(tmp, final)
-                shutil.rmtree(old, ignore_errors=True)
-            else:
-                os.replace(tmp, final)
-            written.append(final)
+        written = [_write_sequence(ds, i, name, out_dir, frames, bar) for i, name in enumerate(names)]
     finally:
         bar.close()
+    _remove_stale(out_dir, owned, names, old_split, split)
+    write_text(os.path.join(out_dir, SPLIT_FILES[split]), "".join(f"sequence{i + 1}\n" for i in range(num_scenes)))
     meta = {"generator": "mi_lib.data.synthetic.write_sequences", "split": split, "mode": mode, "seed": int(seed),
             "num_scenes": int(num_scenes), "frames": int(frames), "height": int(height), "width": int(width),
             "stride": ds.trajectory(0).stride, "trans_per_frame": ds.trajectory(0).trans_per_frame,
@@ -123,6 +134,34 @@ def write_sequences(out_dir, num_scenes: int, frames: int, height: int, width: i
             "sequences": {n: {"scene": ds.scene_name(i), "scene_seed": ds.scene_seed(i),
                               "room_size_m": [round(float(x), 4) for x in ds.scene(i).size]}
                           for i, n in enumerate(names)}}
-    write_text(os.path.join(out_dir, "synthetic.json"), json.dumps(meta, indent=1) + "\n")
-    write_text(os.path.join(out_dir, SPLIT_FILES[split]), "".join(f"sequence{i + 1}\n" for i in range(num_scenes)))
+    write_text(os.path.join(out_dir, SYNTHETIC_MANIFEST), json.dumps(meta, indent=1) + "\n")  # last: complete
+    os.remove(marker)
     return written
+
+
+def _write_sequence(ds, i: int, name: str, out_dir: str, frames: int, bar) -> str:
+    """Render sequence ``i`` of ``ds`` into ``out_dir/.name.partial``, then swap it in as ``out_dir/name``."""
+    final = os.path.join(out_dir, name)
+    tmp = os.path.join(out_dir, f".{name}.partial")
+    shutil.rmtree(tmp, ignore_errors=True)  # leftovers of an interrupted run
+    os.makedirs(tmp)
+    with open(os.path.join(tmp, "camera-intrinsics.txt"), "w") as fh:
+        fh.write(_fmt_matrix(ds.K))
+    for k in range(frames):
+        rgb, depth = ds.frame(i, k)
+        mm = np.clip(np.round(depth.astype(np.float64) * 1000.0), 0, 65534).astype(np.uint16)
+        stem = os.path.join(tmp, f"frame-{k:06d}")
+        _write_png(stem + ".color.png", rgb)
+        _write_png(stem + ".depth.png", mm)
+        with open(stem + ".pose.txt", "w") as fh:
+            fh.write(_fmt_matrix(ds.pose(i, k)))
+        bar.update(1)
+    if os.path.exists(final):  # overwrite: swap in the new folder, then remove the old one
+        old = os.path.join(out_dir, f".{name}.old")
+        shutil.rmtree(old, ignore_errors=True)
+        os.replace(final, old)
+        os.replace(tmp, final)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(tmp, final)
+    return final
