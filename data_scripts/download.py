@@ -14,6 +14,7 @@ User errors print one line to stderr and exit 2 (:func:`cli`).
 from __future__ import annotations
 
 import hashlib
+import http.client
 import os
 import shutil
 import sys
@@ -21,6 +22,7 @@ import tarfile
 import tempfile
 import time
 import urllib.error
+import urllib.parse
 import urllib.request
 import zipfile
 
@@ -54,10 +56,16 @@ def download(url: str, dest, sha256: str | None = None, md5: str | None = None, 
     """
     from tqdm.auto import tqdm
     dest = os.fspath(dest)
+    if os.path.isdir(dest):
+        name = os.path.basename(urllib.parse.urlsplit(url).path) or "FILE"
+        raise UserError(f"{dest} is a folder: give the file to write, e.g. {os.path.join(dest, name)}")
     if os.path.isfile(dest):
         if size is not None and os.path.getsize(dest) != size:
             raise ValueError(f"{dest}: exists with {os.path.getsize(dest)} bytes, expected {size}; delete it")
-        verify(dest, sha256, md5)
+        try:
+            verify(dest, sha256, md5)
+        except ValueError as e:
+            raise ValueError(f"{e} (an existing file: delete it to download again)") from None
         return dest
     os.makedirs(os.path.dirname(os.path.abspath(dest)), exist_ok=True)
     part = dest + ".part"
@@ -81,13 +89,21 @@ def download(url: str, dest, sha256: str | None = None, md5: str | None = None, 
                     raise urllib.error.URLError(f"connection closed at {os.path.getsize(part)} of {total} bytes")
             break
         except urllib.error.HTTPError as e:
-            if e.code == 416 and offset:  # the part is already complete
-                break
+            if e.code == 416 and offset:  # nothing after the part: complete, unless the server says another size
+                whole = (e.headers.get("Content-Range") or "").rpartition("/")[2]
+                if not whole.isdigit() or int(whole) == offset:
+                    break
+                os.remove(part)  # longer than the file (a changed file or another one): start again
+                if attempt < retries:
+                    continue
+                raise UserError(f"download failed: {url}: the partial download was {offset} bytes, longer than "
+                                f"the file ({whole} bytes); removed it, re-run to fetch it again") from None
             raise UserError(f"download failed: {url}: HTTP {e.code} {e.reason}") from None
-        except (urllib.error.URLError, TimeoutError, ConnectionError) as e:
+        except (urllib.error.URLError, TimeoutError, ConnectionError, http.client.HTTPException) as e:
             if attempt == retries:
-                raise UserError(f"download failed after {retries + 1} tries: {url}: {e} (re-run to resume "
-                                f"from {part})") from None
+                resume = f" (re-run to resume from {part})" if os.path.isfile(part) and os.path.getsize(part) \
+                    else " (re-run to try again)"
+                raise UserError(f"download failed after {retries + 1} tries: {url}: {e}{resume}") from None
             time.sleep(min(2 ** attempt, 10))
     got = os.path.getsize(part)
     if size is not None and got != size:

@@ -113,10 +113,21 @@ def load_checkpoint(path, map_location="cpu") -> dict:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint not found: {path}")
+    if path.stat().st_size == 0:
+        raise CheckpointError(f"cannot read checkpoint {path}: the file is empty (0 bytes; a failed copy or "
+                              f"download?)")
     try:
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as e:  # corrupt or foreign file
-        raise CheckpointError(f"cannot read checkpoint {path}: {e}") from None
+        text = str(e)
+        if "weights only load failed" in text.lower() or "weightsunpickler" in text.lower():
+            found = re.search(r"Unsupported global: GLOBAL (\S+)", text)  # torch's advice to load unsafely is dropped
+            what = f" (it holds a pickled {found.group(1)})" if found else ""
+            raise CheckpointError(f"cannot read checkpoint {path}: not a mi_lib checkpoint, or a file that may be "
+                                  f"unsafe to load{what}; mi_lib loads only tensors and plain values "
+                                  f"(weights_only=True)") from None
+        reason = " ".join(text.split()) or type(e).__name__
+        raise CheckpointError(f"cannot read checkpoint {path}: {reason}") from None
     if not isinstance(ckpt, dict) or "model" not in ckpt or "config" not in ckpt:
         raise CheckpointError(f"{path} is not a mi_lib checkpoint (expected keys 'model' and 'config')")
     return ckpt

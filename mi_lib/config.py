@@ -295,6 +295,16 @@ def check_config(cfg: Config) -> Config:
         value = getattr(getattr(cfg, section), name)
         if not ok(value):
             raise ValueError(f"config {key} = {value!r}: must be {must}")
+    d = cfg.data
+    if d.name == "synthetic":  # the synthetic world's sizes under their own keys (not the generator's num_scenes)
+        sizes = [("num_scenes", 1, ""), ("frames_per_scene", 1, ""),
+                 ("val_frames_per_scene", 0, " (0: data.frames_per_scene)")]
+        if cfg.train.val_every >= 0:
+            sizes.append(("val_scenes", 1, " (or train.val_every=-1: no validation)"))
+        for name, least, hint in sizes:
+            value = getattr(d, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < least:
+                raise ValueError(f"config data.{name} = {value!r}: must be an integer >= {least}{hint}")
     for section in ("model", "train", "data"):  # +-inf passes the range tests above (lr = inf diverges at step 1)
         for f in dataclasses.fields(getattr(cfg, section)):
             value = getattr(getattr(cfg, section), f.name)

@@ -9,6 +9,7 @@ mi_lib.train ...`` trains data-parallel (DistributedSampler-style sharding, rank
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import random
@@ -198,8 +199,12 @@ def _train(cfg: Config, resume: bool, progress: bool, callback) -> dict:
         check_resume_config(ckpt["config"], cfg, ckpt_path)
     last_good = (ckpt_path, ckpt["step"]) if ckpt is not None else None
 
-    train_set = make_dataset(cfg, "train")
-    val_set = make_dataset(cfg, "val") if tc.val_every >= 0 else None
+    try:
+        train_set = make_dataset(cfg, "train")
+        val_set = make_dataset(cfg, "val") if tc.val_every >= 0 else None
+    except KeyboardInterrupt:  # before training: nothing was written into out_dir
+        raise KeyboardInterrupt(f"while the dataset was built, before training started: nothing written into "
+                                f"{out}") from None
     model = build_model(cfg).to(device)
     if tc.init_from:
         load_state_strict(model, load_checkpoint(tc.init_from)["model"], tc.init_from)
@@ -338,7 +343,16 @@ def main(argv=None) -> int:
         if a.out:
             over.append(f"train.out_dir={a.out}")
         cfg = check_config(resolve(a.preset or ("full" if not a.config else None), a.config, over))
-        summary = train(cfg, resume=not a.no_resume)
+        out_existed = os.path.exists(cfg.train.out_dir)
+        try:
+            summary = train(cfg, resume=not a.no_resume)
+        except KeyboardInterrupt as e:  # Ctrl-C before the training loop (the loop itself saves and returns)
+            if not out_existed:
+                with contextlib.suppress(OSError):
+                    os.rmdir(cfg.train.out_dir)  # only if still empty: the run lock made it
+            print(f"interrupted{': ' + str(e) if str(e) else ''}; re-run the same command to start again",
+                  file=sys.stderr)
+            return 130
         if a.export and summary.get("pose_stage"):
             print("the pose stage stopped early: nothing exported; re-run the command to continue", file=sys.stderr)
         elif a.export and summary["stopped"] != "interrupted":

@@ -6,7 +6,9 @@ A *sequence folder* holds ``frame-XXXXXX.color.png|jpg`` (8-bit RGB, one size), 
 invalid) and ``frame-XXXXXX.pose.txt`` (4x4 camera-to-world T_w_c; all frames or none), and ``camera-intrinsics.txt``
 (3x3 K as 3DMatch / 12-Scenes write it, or the 4 numbers ``fx fy cx cy``; in the folder or a parent up to the root)
 unless ``intrinsics`` is given. The root is one sequence folder or a tree of them (hidden and ``*.partial`` folders
-are skipped). 7-Scenes' reader (:mod:`mi_lib.data.sevenscenes`) parses its frames with :func:`load_sequence`.
+are skipped; an unfinished synthetic write, :func:`check_not_unfinished`, is refused). Every colour frame is checked
+at construction from its header and last bytes (:func:`check_frames`): a frame cut short is named before training.
+7-Scenes' reader (:mod:`mi_lib.data.sevenscenes`) parses its frames with :func:`load_sequence`.
 
 Splits: "train" = every frame (no GT read: an 8-bit or missing depth PNG does not matter); "test" = every
 ``test_every``-th frame *among the frames that have a depth PNG* (positions 0, N, 2N, ... of that list, per
@@ -28,8 +30,8 @@ from .io import check_intrinsics, parse_intrinsics, read_depth_png, read_matrix_
 from .sequence import Sequence, SequenceDataset
 
 __all__ = ["DEPTH_SCALE", "INVALID_DEPTH", "INTRINSICS_FILE", "is_sequence_dir", "list_frames",
-           "find_sequence_dirs", "read_intrinsics_txt", "find_intrinsics", "image_size", "load_sequence",
-           "RGBDDataset"]
+           "find_sequence_dirs", "check_not_unfinished", "read_intrinsics_txt", "find_intrinsics", "image_size",
+           "image_complete", "check_frames", "load_sequence", "RGBDDataset"]
 
 DEPTH_SCALE = 1000.0
 INVALID_DEPTH = (0, 65535)
@@ -43,6 +45,15 @@ def check_not_partial(path) -> None:
     if base.endswith(".partial") or base.endswith(".old"):
         raise ValueError(f"{path} is a half-written sequence folder (an interrupted write); delete it and write the "
                          f"sequences again")
+
+
+def check_not_unfinished(path) -> None:
+    """ValueError when ``path`` or its parent holds the synthetic writer's marker of an unfinished write (the message
+    of :func:`mi_lib.data.sevenscenes.check_not_incomplete`): its sequences may be partial or of two writes."""
+    from .sevenscenes import check_not_incomplete  # sevenscenes imports this module
+    path = os.path.abspath(os.fspath(path))
+    check_not_incomplete(path)
+    check_not_incomplete(os.path.dirname(path))
 
 
 def is_sequence_dir(path) -> bool:
@@ -77,10 +88,12 @@ def find_sequence_dirs(root) -> list[str]:
     """``[root]`` if it holds frames, else every sequence folder below it (sorted; hidden / partial ones skipped)."""
     root = require_dir(root, "RGB-D sequence folder")
     check_not_partial(root)
+    check_not_unfinished(root)
     if is_sequence_dir(root):
         return [root]
     out = []
     for d, subs, _ in os.walk(root):
+        check_not_unfinished(d)
         subs[:] = sorted(s for s in subs if not s.startswith(".") and not s.endswith((".partial", ".old")))
         if d != root and is_sequence_dir(d):
             out.append(d)
@@ -134,16 +147,46 @@ def image_size(path) -> tuple[int, int]:
             fh.seek(2)
             while (seg := fh.read(4))[:1] == b"\xff" and len(seg) == 4:
                 if 0xC0 <= seg[1] <= 0xCF and seg[1] not in (0xC4, 0xC8, 0xCC):  # start of frame
-                    h, w = struct.unpack(">xHH", fh.read(5))
+                    if len(sof := fh.read(5)) < 5:
+                        break
+                    h, w = struct.unpack(">xHH", sof)
                     return w, h
                 fh.seek(struct.unpack(">H", seg[2:])[0] - 2, 1)
     img = read_rgb(path)
     return img.shape[1], img.shape[0]
 
 
-def _check_sizes(paths) -> tuple[int, int]:
-    """(H, W) shared by every colour frame; ValueError naming the first frame of another size."""
-    sizes = [image_size(p) for p in paths]
+def image_complete(path) -> bool:
+    """Whether a PNG / JPEG file holds its end (the IEND chunk; an end-of-image marker after the last scan), read
+    from its last bytes: a file cut short (a killed copy or download) keeps a readable header but loses its end.
+    Other formats: True (they are decoded to be sized)."""
+    with open(path, "rb") as fh:
+        head = fh.read(8)
+        fh.seek(max(0, fh.seek(0, 2) - 32))
+        tail = fh.read()
+        if head == b"\x89PNG\r\n\x1a\n":
+            if b"IEND" in tail:
+                return True
+            fh.seek(0)
+            return b"IEND" in fh.read()  # bytes after the IEND chunk
+        if head[:2] == b"\xff\xd8":
+            if b"\xff\xd9" in tail:
+                return True
+            fh.seek(0)
+            data = fh.read()  # bytes after the image (a phone's motion photo): the end follows the last scan
+            return data.rfind(b"\xff\xda") > 0 and b"\xff\xd9" in data[data.rfind(b"\xff\xda"):]
+    return True
+
+
+def check_frames(paths) -> tuple[int, int]:
+    """(H, W) shared by every colour frame, from the file headers (PNG / JPEG are not decoded); ValueError naming
+    the first frame that is cut short (:func:`image_complete`), unreadable, or of another size than the first."""
+    sizes = []
+    for p in paths:
+        if not image_complete(p):
+            raise ValueError(f"{p}: truncated image (the end of its data is missing: a copy or download cut "
+                             f"short?); copy it again or delete it")
+        sizes.append(image_size(p))
     for p, s in zip(paths, sizes):
         if s != sizes[0]:
             raise ValueError(f"{p}: colour frame is {s[0]}x{s[1]}, but {os.path.basename(paths[0])} is "
@@ -180,6 +223,7 @@ def load_sequence(seq_dir, intrinsics=None, depth_scale: float = DEPTH_SCALE, re
     """
     seq_dir = os.fspath(seq_dir)
     colours = _colour_files(seq_dir)
+    check_not_unfinished(seq_dir)
     nums = sorted(colours)
     stems = [colours[n][:colours[n].lower().index(".color.")] for n in nums]
     files = set(os.listdir(seq_dir))
@@ -191,7 +235,7 @@ def load_sequence(seq_dir, intrinsics=None, depth_scale: float = DEPTH_SCALE, re
     else:
         poses = None
     rgb = [os.path.join(seq_dir, colours[n]) for n in nums]
-    h, w = _check_sizes(rgb)
+    h, w = check_frames(rgb)
     K, source = find_intrinsics(seq_dir, intrinsics, root, default_K)
     check_intrinsics(K, w, h, source=f"{source} (for {seq_dir})")
     depth = [os.path.join(seq_dir, s + ".depth.png") if s + ".depth.png" in files else None for s in stems]
