@@ -10,13 +10,15 @@ consistency term), with the CPU recipe's scale switches (``rel_normalize``: S is
 
 * :func:`scale_probe` - the run; returns S per probe image over the steps and the final S on train and test rooms.
 * :func:`draw_scale_probe` - S over the steps per room (against each room's GT), and S against the GT median.
+* :func:`draw_scale_vs_room` - S against the room on the test split for several models (the shipped ``full`` and
+  ``full_metric``: the same model after the scale stage), and their per-image median-scaling ratios.
 """
 from __future__ import annotations
 
 import numpy as np
 import torch
 
-__all__ = ["probe_config", "scale_probe", "draw_scale_probe"]
+__all__ = ["probe_config", "scale_probe", "draw_scale_probe", "draw_scale_vs_room"]
 
 
 def probe_config(rooms: int = 8, frames: int = 20, height: int = 64, width: int = 96, seed: int = 0):
@@ -110,5 +112,33 @@ def draw_scale_probe(res: dict, shipped_S=None, shipped_gt=None, figsize=(12, 3.
     bx.set_title("after training")
     bx.legend(fontsize=8)
     bx.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    return fig
+
+
+def draw_scale_vs_room(reports: dict, figsize=(11, 3.8)):
+    """Left: predicted S against each test image's GT median depth, one colour per model (``reports``: {name:
+    :func:`mi_lib.scale_report.scale_vs_room` result}). Right: the per-image median-scaling ratios (GT median over
+    predicted median; one value for all images = a metric model), log scale."""
+    import matplotlib.pyplot as plt
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=figsize)
+    lim = [0.5, 10]
+    ax.plot(lim, lim, "k:", lw=1, label="S = GT median")
+    for (name, rep), c in zip(reports.items(), ("tab:red", "tab:blue", "tab:green")):
+        ax.scatter(rep["gt_median"], rep["S"], s=12, c=c, alpha=0.7,
+                   label=f"{name}: Spearman {rep['spearman']:+.2f}")
+        bx.hist(np.log10(rep["ratios"]), bins=30, color=c, alpha=0.5,
+                label=f"{name}: std(log) {rep['consistency']:.2f}")
+    ax.set_xscale("log"), ax.set_yscale("log")
+    ax.set_xlim(lim), ax.set_ylim(lim)
+    ax.set_xlabel("GT median depth (m)")
+    ax.set_ylabel("predicted S (m)")
+    ax.set_title("unseen test rooms: S against the room")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+    bx.set_xlabel("log10 per-image median-scaling ratio")
+    bx.set_ylabel("images")
+    bx.set_title("how far each image is from metric")
+    bx.legend(fontsize=8)
     fig.tight_layout()
     return fig
