@@ -1,0 +1,297 @@
+"""Your own room: from your footage to depth maps, a point cloud and a report in one command (MonoIndoor Sec. 3 as
+test-time training: self-supervised on the clip itself; ground truth, when there is some, is only scored).
+
+``python -m mi_lib.own_room INPUT --out DIR [--minutes 3] [--intrinsics fx,fy,cx,cy] [--depth-scale 1000]``
+
+INPUT: a video; an image folder (K: ``--intrinsics``, else ``camera-intrinsics.txt`` in it (beside a video), else a
+60 deg horizontal field of view, said so); an RGB-D (7-Scenes layout, :mod:`mi_lib.data.rgbd`) or TUM sequence folder.
+It measures the motion and picks the frame gap g (:mod:`mi_lib.footage`), trains ``configs/real_clip.yaml`` with
+frame_ids (0, -g, g) for ``--minutes`` at 96x128 (4:3; else :func:`mi_lib.footage.network_size`), and writes into
+DIR: ``depth/`` (``*_depth.png`` colour, ``*_depth_mm.png`` 16-bit mm in the model's scale), ``room.ply``
+(:mod:`mi_lib.pointcloud`), ``loss.png``, ``train/``, and last ``report.md`` + ``report.json`` (with GT depth: AbsRel,
+RMS, d1 median scaled per image, beside the median-scaled constant depth of mi_lib.evaluate.evaluate_depth_model).
+Exit codes: 0 done; 2 bad input (one ``error:`` line); 3 parallax below ``footage.PARALLAX_FLOOR_PX`` at every gap
+(report written, nothing trained; ``--force`` trains anyway). Atomic writes; ``OMP_NUM_THREADS`` sets the threads.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from . import footage as fm
+
+__all__ = ["Footage", "load_footage", "make_config", "run", "main"]
+
+WORK_WIDTH = 320          # frames wider than this are downscaled for tracking and the outputs
+MAX_VIDEO_FRAMES = 300    # a longer video is subsampled to about this many frames (held in memory)
+MAX_DEPTH_MAPS = 24       # depth maps written, evenly spread over the footage
+EXIT_BAD_INPUT, EXIT_NO_PARALLAX = 2, 3
+
+
+@dataclass
+class Footage:
+    """``frames``: paths, or (H, W, 3) uint8 RGB already at the working size; K (3, 3) at the ``native`` (W, H)
+    size; ``data``: data.name / root / extra of the training config."""
+    kind: str
+    frames: list
+    K: np.ndarray
+    native: tuple
+    intrinsics_source: str
+    data: dict
+    has_depth: bool = False
+    notes: list = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    @property
+    def work_K(self) -> np.ndarray:
+        """K (3, 3) at the working size (width <= ``WORK_WIDTH``)."""
+        from .geometry import scale_intrinsics
+        s = min(1.0, WORK_WIDTH / self.native[0])
+        return scale_intrinsics(self.K, s, s)
+
+    def frame(self, i: int) -> np.ndarray:
+        """Frame i as (H, W, 3) uint8 RGB at the working size."""
+        from .data.io import read_rgb
+        if isinstance(self.frames[i], np.ndarray):
+            return self.frames[i]
+        img, size = read_rgb(self.frames[i]), _work_size(self.native)
+        return img if size == img.shape[1::-1] else cv2.resize(img, size, interpolation=cv2.INTER_AREA)
+
+
+def _work_size(native: tuple) -> tuple[int, int]:
+    """(W, H) of the working frames: ``native`` (W, H) scaled down to ``WORK_WIDTH`` at most."""
+    s = min(1.0, WORK_WIDTH / native[0])
+    return round(native[0] * s), round(native[1] * s)
+
+
+def _video(path: str, spec) -> Footage:
+    from .data.folder import read_video
+    cap = cv2.VideoCapture(path)
+    stride = max(1, math.ceil((cap.get(cv2.CAP_PROP_FRAME_COUNT) if cap.isOpened() else 0) / MAX_VIDEO_FRAMES))
+    cap.release()
+    _, native = read_video(path, max_frames=1)  # ValueError when it cannot be decoded
+    K, source = fm.footage_intrinsics(os.path.dirname(os.path.abspath(path)), spec, *native)
+    frames, _ = read_video(path, stride, MAX_VIDEO_FRAMES, size=_work_size(native))
+    extra = {"intrinsics": fm.k_spec(K), "stride": stride, "max_frames": MAX_VIDEO_FRAMES}
+    return Footage("video", frames, K, native, source, {"name": "folder", "root": path, "extra": extra},
+                   notes=[f"every {stride}th video frame kept"] if stride > 1 else [])
+
+
+def _images(path: str, spec) -> Footage:
+    from .data.folder import list_images
+    from .data.rgbd import image_size
+    files = list_images(path)
+    sizes = [image_size(f) for f in files]
+    for f, s in zip(files, sizes):
+        if s != sizes[0]:
+            raise ValueError(f"{f}: frame is {s[0]}x{s[1]}, but {os.path.basename(files[0])} is {sizes[0][0]}x"
+                             f"{sizes[0][1]} (the frames of one footage must share one size)")
+    K, source = fm.footage_intrinsics(path, spec, *sizes[0])
+    return Footage("images", files, K, tuple(sizes[0]), source,
+                   {"name": "folder", "root": path, "extra": {"intrinsics": fm.k_spec(K)}})
+
+
+def _sequence(path: str, spec, depth_scale: float, is_tum: bool) -> Footage:
+    """A TUM or an RGB-D (7-Scenes layout) sequence folder, read by its loader (which checks it)."""
+    from .data import rgbd, tum
+    extra = {"intrinsics": spec} if spec is not None else {}
+    if is_tum:
+        seq, own = tum.load_sequence(path, spec), os.path.join(path, "intrinsics.txt")
+        source = (f"--intrinsics {spec}" if spec is not None else own if os.path.isfile(own)
+                  else f"TUM ROS default {tum.TUM_INTRINSICS['ros']}")
+    else:
+        seq, source = rgbd.load_sequence(path, spec, depth_scale, root=path), rgbd.find_intrinsics(path, spec)[1]
+        extra["depth_scale"] = float(depth_scale)
+    name = "tum" if is_tum else "rgbd"
+    return Footage(name, seq.rgb, seq.K, rgbd.image_size(seq.rgb[0]), source,
+                   {"name": name, "root": path, "extra": extra}, has_depth=seq.depth is not None)
+
+
+def load_footage(path, intrinsics=None, depth_scale: float = 1000.0) -> Footage:
+    """INPUT (module docstring) -> :class:`Footage`. ValueError / FileNotFoundError naming what is wrong."""
+    from .data.folder import VIDEO_EXTS
+    from .data.rgbd import is_sequence_dir
+    path = os.fspath(path)
+    if os.path.isfile(path) and path.lower().endswith(VIDEO_EXTS):
+        return _video(path, intrinsics)
+    if os.path.isfile(os.path.join(path, "rgb.txt")) or is_sequence_dir(path):
+        return _sequence(path, intrinsics, depth_scale, os.path.isfile(os.path.join(path, "rgb.txt")))
+    if os.path.isdir(path):
+        return _images(path, intrinsics)
+    raise ValueError(f"{path}: expected a video ({', '.join(VIDEO_EXTS)}), an image folder, an RGB-D or a TUM "
+                     f"sequence folder") if os.path.isfile(path) else FileNotFoundError(f"input not found: {path}")
+
+
+def make_config(fo: Footage, gap: int, size: tuple[int, int], minutes: float, steps: int, out_dir):
+    """The ``real_clip`` recipe on this footage: frame_ids (0, -gap, gap), ``size`` (h, w), the budgets."""
+    from .config import check_config, resolve
+    over = {"data.name": fo.data["name"], "data.root": fo.data["root"], "data.extra": dict(fo.data["extra"]),
+            "data.height": size[0], "data.width": size[1], "model.frame_ids": [0, -gap, gap],
+            "train.max_minutes": minutes, "train.max_steps": steps, "train.out_dir": str(out_dir),
+            "train.batch_size": min(4, len(fo) - 2 * gap), "train.log_every": 5}
+    if os.environ.get("OMP_NUM_THREADS", "").isdigit():
+        over["train.threads"] = int(os.environ["OMP_NUM_THREADS"])
+    return check_config(resolve(None, "real_clip", over))
+
+
+def _eval_set(fo: Footage, size):
+    """Up to ~30 frames with GT depth as an evaluation set (ValueError for a bad depth PNG), or None."""
+    from .data.registry import get_dataset
+    return None if not fo.has_depth else get_dataset(fo.data["name"], fo.data["root"], "test", size[0], size[1],
+                       test_every=max(1, math.ceil(len(fo) / 30)), **fo.data["extra"])
+
+
+def _loss_plot(log_csv: Path, path: Path) -> list:
+    """``loss.png`` of the training log (atomic); returns its (step, loss) rows."""
+    from matplotlib.figure import Figure
+    from .data.io import atomic_path
+    from .logging import read_log
+    rows = [(r["step"], r["loss"]) for r in read_log(log_csv) if r.get("split") == "train" and "loss" in r]
+    fig = Figure(figsize=(5, 3), layout="tight")
+    ax = fig.add_subplot(xlabel="step", ylabel="training loss (Eq. 7)")
+    ax.plot([r[0] for r in rows], [r[1] for r in rows], marker=".")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100)
+    return rows
+
+
+def _outputs(fo: Footage, model, cfg, gap: int, out: Path, device) -> dict:
+    """depth/ maps and room.ply; returns what was written."""
+    from tqdm.auto import tqdm
+    from .geometry import scale_intrinsics
+    from .pointcloud import fuse_keyframes, keyframes, write_ply
+    from .predict import predict_image, write_depth_pngs
+    h, w = cfg.data.height, cfg.data.width
+    idx = np.unique(np.linspace(0, len(fo) - 1, min(MAX_DEPTH_MAPS, len(fo))).round().astype(int))
+    for i in tqdm(idx, desc="depth maps", unit="frame"):
+        write_depth_pngs(out / "depth", f"frame_{i:06d}", predict_image(model, fo.frame(int(i)), h, w, device))
+    keys = keyframes(len(fo), gap)
+    hw = fo.frame(keys[0]).shape[:2]
+    imgs = [cv2.resize(fo.frame(k), (w, h), interpolation=cv2.INTER_AREA) for k in keys]
+    xyz, rgb = fuse_keyframes(model, imgs, scale_intrinsics(fo.work_K, w / hw[1], h / hw[0]), device)
+    n = write_ply(out / "room.ply", xyz, rgb)
+    return {"depth_maps": len(idx), "point_cloud": {"file": "room.ply", "vertices": n, "keyframes": keys,
+                                                    "poses": "the model's pose network, chained"}}
+
+
+def _write_report(r: dict, out: Path) -> None:
+    """``report.md`` from the report dict, then ``report.json`` (last: its presence means the run completed)."""
+    from .data.io import write_text
+    g, t, m, pc = r["gap"], r.get("training"), r.get("metrics"), r.get("point_cloud")
+    L = [f"# Your own room: {r['input']}", "", f"- footage: {r['kind']}, {r['frames']} frames of "
+         f"{r['native_size'][0]}x{r['native_size'][1]}{''.join('; ' + n for n in r['notes'])}",
+         f"- intrinsics: {r['intrinsics']['source']} (fx,fy,cx,cy = {r['intrinsics']['fx_fy_cx_cy']})",
+         f"- network resolution: {r['resolution'][0]}x{r['resolution'][1]} (h x w)", f"- frame gap: {g} (frame_ids "
+         f"[0, -{g}, {g}]); target parallax {r['parallax_target_px']} px", f"- status: {r['status']}", ""]
+    L += [f"**Warning: {r['warning']}**", ""] if r["warning"] else []
+    L += ["## Camera motion", "", "Medians over frame pairs (i, i + gap): rotation from the essential matrix; "
+          "parallax: the motion left after removing it (K R K^-1), pixels at the network width.", ""]
+    L += fm.markdown_table(["gap", "pairs", "rotation (deg)", "parallax (px)", "matches"], [
+        [x["gap"], x["pairs"], x["rotation_deg"], x["parallax_px"], x["matches"]] for x in r["motion"]]) + [""]
+    if t:
+        L += ["## Training", "", f"{t['steps']} steps in {t['seconds']:.0f} s ({t['stopped']}), batch "
+              f"{t['batch_size']}, loss {t['loss_first']} -> {t['loss_last']}", "", "![loss](loss.png)", ""]
+    if m:
+        L += ["## Depth against GT (used only for this score)", ""] + fm.markdown_table(
+            ["", "AbsRel", "RMS", "d1"], [[k, m[k]["abs_rel"], m[k]["rmse"], m[k]["a1"]] for k in m if k != "n"])
+        L += ["", f"{m['n']} frames, median scaled per image, GT in (0.1, 10) m; constant_depth: a constant map, "
+              "median scaled (the reference to beat).", ""]
+    if pc:
+        L += ["## Outputs", "", f"- depth/: {r['depth_maps']} frames (colour and 16-bit mm PNG, the model's scale)",
+              f"- room.ply: {pc['vertices']} points, keyframes {pc['keyframes']}, poses: {pc['poses']}", ""]
+    write_text(out / "report.md", "\n".join(L))
+    write_text(out / "report.json", json.dumps(r, indent=2, default=float))
+
+
+def _measure(a: argparse.Namespace, fo: Footage, size: tuple[int, int]) -> dict:
+    """The motion table and the chosen gap: the first part of the report. Prints the warning."""
+    if a.gap and 2 * a.gap + 1 > len(fo):
+        raise ValueError(f"{len(fo)} frames: --gap {a.gap} needs at least {2 * a.gap + 1} (frames i - g, i, i + g)")
+    rows = fm.measure_motion(fo.frame, len(fo), fo.work_K, size[1] / fo.frame(0).shape[1],
+                             (a.gap,) if a.gap else fm.GAPS)
+    pick = fm.choose_gap(rows)
+    if pick["warning"]:
+        print(f"warning: {pick['warning']} (median parallax {pick['parallax_px']:.2f} px at gap {pick['gap']}, "
+              f"target {fm.PARALLAX_TARGET_PX} px)", file=sys.stderr)
+    return {"input": str(a.input), "kind": fo.kind, "frames": len(fo), "native_size": list(fo.native),
+            "notes": fo.notes, "intrinsics": {"source": fo.intrinsics_source, "fx_fy_cx_cy": fm.k_spec(fo.K)},
+            "resolution": list(size), "motion": rows, "gap": pick["gap"], "parallax_px": pick["parallax_px"],
+            "warning": pick["warning"], "below_floor": pick["below_floor"], "status": "done",
+            "parallax_target_px": fm.PARALLAX_TARGET_PX, "parallax_floor_px": fm.PARALLAX_FLOOR_PX}
+
+
+def run(a: argparse.Namespace) -> int:
+    """The command (module docstring) with parsed arguments; ValueError / OSError for bad input."""
+    from .runlock import check_writable
+    from .train import train
+    fo = load_footage(a.input, a.intrinsics, a.depth_scale)
+    size = a.size or fm.network_size(*fo.native)
+    eval_set = _eval_set(fo, size)  # first: a bad depth PNG fails before anything is measured or written
+    r = _measure(a, fo, size)
+    out = check_writable(a.out, "--out folder")
+    if r["below_floor"] and not a.force:
+        r["status"] = f"stopped: parallax below {fm.PARALLAX_FLOOR_PX} px at every gap, nothing trained (--force)"
+        _write_report(r, out)
+        print(f"{r['status']}; wrote {out / 'report.md'}", file=sys.stderr)
+        return EXIT_NO_PARALLAX
+    cfg = make_config(fo, r["gap"], size, a.minutes, a.steps, out / "train")
+    s = train(cfg, resume=False)
+    model, device = s["model"].eval(), next(s["model"].parameters()).device
+    loss = _loss_plot(out / "train" / "log.csv", out / "loss.png")
+    r["training"] = {"steps": s["step"], "seconds": s["seconds"], "stopped": s["stopped"], "minutes": a.minutes,
+                     "batch_size": cfg.train.batch_size, "frame_ids": list(cfg.model.frame_ids),
+                     "loss_first": round(loss[0][1], 4) if loss else None,
+                     "loss_last": round(loss[-1][1], 4) if loss else None}
+    if eval_set is not None:
+        from .evaluate import evaluate_depth_model, protocol_for
+        res = evaluate_depth_model(model, eval_set, protocol_for(fo.data["name"]), device)
+        r["metrics"] = {"model": res["model"], "constant_depth": res["constant_depth"], "n": res["n"]}
+    r.update(_outputs(fo, model, cfg, r["gap"], out, device))
+    _write_report(r, out)
+    print(f"wrote {out / 'report.md'}, room.ply ({r['point_cloud']['vertices']} points), {r['depth_maps']} depth maps")
+    return 0
+
+
+def _size(text: str) -> tuple[int, int]:
+    """``--size`` "96x128" -> (96, 128); two positive multiples of 32."""
+    parts = text.lower().split("x")
+    if len(parts) != 2 or not all(p.isdigit() and int(p) > 0 and int(p) % 32 == 0 for p in parts):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected HxW, two positive multiples of 32 (e.g. 96x128)")
+    return int(parts[0]), int(parts[1])
+
+
+def main(argv=None) -> int:
+    from .checkpoint import CheckpointError, NonFiniteWeights
+    from .train import NonFiniteLoss
+    p = argparse.ArgumentParser(prog="python -m mi_lib.own_room", description=__doc__.splitlines()[0])
+    p.add_argument("input", help="a video, an image folder, an RGB-D (7-Scenes layout) or a TUM sequence folder")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--minutes", type=float, default=3.0, help="training budget (wall clock)")
+    p.add_argument("--intrinsics", default=None, help="fx,fy,cx,cy in pixels of the frames, or a 3x3 txt file")
+    p.add_argument("--depth-scale", type=float, default=1000.0, help="RGB-D depth PNG units per metre")
+    p.add_argument("--steps", type=int, default=0, help="stop after this many training steps (0: only --minutes)")
+    p.add_argument("--gap", type=int, default=0, help="use this frame gap instead of the measured one")
+    p.add_argument("--size", type=_size, default=None, help="network HxW (default: from the aspect ratio)")
+    p.add_argument("--force", action="store_true", help="train even when the parallax is below the hard floor")
+    a = p.parse_args(argv)
+    try:
+        if a.minutes < 0 or a.steps < 0 or a.gap < 0 or not a.minutes + a.steps > 0 or not a.depth_scale > 0:
+            raise ValueError("--minutes, --steps, --gap must be >= 0 (one budget > 0) and --depth-scale > 0")
+        return run(a)
+    except (ValueError, OSError, CheckpointError, NonFiniteLoss, NonFiniteWeights) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    sys.exit(main())
