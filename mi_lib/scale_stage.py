@@ -75,19 +75,22 @@ def _lr(step: int, steps: int, lr: float, decay_at: float | None) -> float:
 
 
 def train_scale(model, cfg: Config, steps: int, lr: float = 1e-3, decay_at: float | None = 0.75, log_every: int = 50,
-                callback=None, progress: bool = True, desc: str = "scale stage", train_set=None) -> list[dict]:
+                callback=None, progress: bool = True, desc: str = "scale stage", train_set=None,
+                seed: int | None = None) -> list[dict]:
     """Train ``model.scale_net`` alone for ``steps`` Adam steps on ``cfg``'s training split (the GT poses of
     ``cfg.model.oracle_pose``), 10x lower lr from ``decay_at * steps`` (None: constant). Every ``log_every`` steps
     (and at the end) ``callback(step, model)`` is called (model in eval mode) and a row {"step", "loss",
     "photometric", "lr"} (the mean over the steps since the last row) is appended to the returned log.
-    ``train_set``: the training dataset if already built (default: ``make_dataset(cfg, "train")``)."""
+    ``train_set``: the training dataset if already built (default: ``make_dataset(cfg, "train")``). ``seed``: the
+    batch order's seed (default ``cfg.train.seed``, which also draws the synthetic rooms)."""
     from . import losses
     from .data.loader import EpochSampler, make_dataset, make_loader
     opt = torch.optim.Adam(model.scale_net.parameters(), lr=lr)
     train_set = make_dataset(cfg, "train") if train_set is None else train_set
     weights = dict(frame_ids=cfg.model.frame_ids, scales=cfg.model.scales, tau=cfg.train.tau, gamma=0.0,
                    alpha=cfg.train.alpha, v1_multiscale=cfg.model.v1_multiscale)
-    log, acc, step, epoch, seed = [], [], 0, 0, cfg.train.seed
+    log, acc, step, epoch = [], [], 0, 0
+    seed = cfg.train.seed if seed is None else int(seed)
     bar = tqdm(total=steps, desc=desc, disable=not progress)
     while step < steps:
         sampler = EpochSampler(len(train_set), seed)
@@ -146,7 +149,8 @@ def main(argv=None) -> int:
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--rooms", type=int, default=None, help="training rooms (default: the model's config)")
     ap.add_argument("--frames", type=int, default=None, help="frames per training room (default: the model's config)")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=0, help="the scale net's initialisation and batch order (the rooms "
+                    "stay the model's)")
     ap.add_argument("--export", default=None, help="also export a small shipped model into this folder")
     a = ap.parse_args(argv)
     from .checkpoint import export_checkpoint, load_model, load_pretrained
@@ -156,10 +160,10 @@ def main(argv=None) -> int:
             raise ValueError(f"--steps, --lr, --rooms and --frames must be positive; got {a.steps}, {a.lr}, "
                              f"{a.rooms}, {a.frames}")
         trained, cfg = load_model(a.checkpoint) if a.checkpoint else (a.shipped, load_pretrained(a.shipped)[1])
-        cfg = stage_config(cfg, rooms=a.rooms, frames=a.frames, seed=a.seed)
+        cfg = stage_config(cfg, rooms=a.rooms, frames=a.frames)
         seed_everything(a.seed)
         model = scale_model(cfg, trained)
-        log = train_scale(model, cfg, a.steps, lr=a.lr)
+        log = train_scale(model, cfg, a.steps, lr=a.lr, seed=a.seed)
         command = "python -m mi_lib.scale_stage " + " ".join(shlex.quote(x) for x in (argv or sys.argv[1:]))
         last = _save_run(Path(a.out), model, cfg, log, command)
         print(f"scale stage: {a.steps} steps, final photometric {log[-1]['photometric']:.4f}; wrote {last}")
