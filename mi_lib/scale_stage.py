@@ -55,8 +55,9 @@ def stage_config(cfg: Config, rooms: int | None = None, frames: int | None = Non
 
 
 def scale_model(cfg: Config, trained) -> torch.nn.Module:
-    """A model built from ``cfg`` (:func:`stage_config`) holding ``trained``'s depth encoder and decoder, frozen, and
-    a fresh scale network (the only trainable part). ``trained``: a model, or the name of a shipped one (loaded after
+    """A model built from ``cfg`` (:func:`stage_config`) holding ``trained``'s depth encoder and decoder, frozen, its
+    pose network (unused by the stage: the GT poses replace it; kept so the result is the trained model with a new
+    scale net), and a fresh scale network (the only trainable part). ``trained``: a model, or the name of a shipped one (loaded after
     the fresh model is built, so the fresh initialisation is the first draw after a seed)."""
     from .checkpoint import build_model, load_pretrained
     if not cfg.model.depth_factorization:
@@ -64,7 +65,7 @@ def scale_model(cfg: Config, trained) -> torch.nn.Module:
     model = build_model(cfg)
     if isinstance(trained, str):
         trained = load_pretrained(trained)[0]
-    for name in ("depth_encoder", "depth_decoder"):  # the learned shape, frozen
+    for name in ("depth_encoder", "depth_decoder", "pose_net"):  # the learned shape, frozen
         getattr(model, name).load_state_dict(getattr(trained, name).state_dict())
         getattr(model, name).requires_grad_(False)
     return model

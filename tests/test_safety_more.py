@@ -355,6 +355,6 @@ def test_every_shipped_log_has_strictly_increasing_steps(log):
         rows = list(csv.DictReader(f))
     steps = [float(r["step"]) for r in rows]
     assert steps == sorted(steps), "steps go back (a resumed run's replayed rows)"
-    for split in {r["split"] for r in rows}:
-        s = [float(r["step"]) for r in rows if r["split"] == split]
+    for split in {r.get("split", "train") for r in rows}:  # the scale stage's log has one split, no column
+        s = [float(r["step"]) for r in rows if r.get("split", "train") == split]
         assert all(b > a for a, b in zip(s, s[1:])), f"{split} steps not strictly increasing"

@@ -32,7 +32,7 @@ def test_scale_model_freezes_the_trained_shape_and_trains_a_fresh_scale_net(ship
     model, cfg = shipped[0], _tiny(shipped[1])
     seed_everything(0)
     m = scale_model(cfg, model)
-    for name in ("depth_encoder", "depth_decoder"):
+    for name in ("depth_encoder", "depth_decoder", "pose_net"):
         a, b = getattr(m, name).state_dict(), getattr(model, name).state_dict()
         assert all(torch.equal(a[k], b[k]) for k in a)
         assert not any(p.requires_grad for p in getattr(m, name).parameters())

@@ -7,6 +7,8 @@ from mi_lib.checkpoint import load_pretrained, shipped_checkpoint
 from mi_lib.config import resolve
 from mi_lib.logging import read_log
 
+SPEARMAN_MIN = 0.5  # full_metric measured +0.64 on all 152 test images, +0.64 on every second one (README)
+
 
 @pytest.mark.parametrize("name", [p for p, _, _ in ABLATION_ROWS])
 def test_shipped_checkpoint_matches_the_recipe(name):
@@ -26,3 +28,36 @@ def test_shipped_checkpoint_matches_the_recipe(name):
     assert cfg.train.init_pose_from  # stage 2 started from a pose network
     cmd = (folder / "command.txt").read_text()
     assert f"--preset {name},tiny" in cmd and "train.init_pose_from=" in cmd
+
+
+def test_full_metric_is_the_shipped_full_after_the_scale_stage():
+    """mi_lib/checkpoints/full_metric: the shipped full's depth shape and pose network, unchanged, with a scale net
+    trained by the scale stage (mi_lib.scale_stage), its switches in the config and the command beside it."""
+    folder = shipped_checkpoint("full_metric").parent
+    for f in ("model.pt", "config.yaml", "log.csv", "command.txt"):
+        assert (folder / f).is_file(), f
+    (metric, mcfg), (full, _) = load_pretrained("full_metric"), load_pretrained("full")
+    for name in ("depth_encoder", "depth_decoder", "pose_net"):
+        a, b = getattr(metric, name).state_dict(), getattr(full, name).state_dict()
+        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a), name
+    assert mcfg.model.rel_normalize and mcfg.model.scale_head == "log" and mcfg.model.scale_fc_act == "leaky"
+    assert mcfg.model.oracle_pose is False  # the GT poses were the stage's anchor, not part of the model
+    assert "mi_lib.scale_stage --shipped full" in (folder / "command.txt").read_text()
+    assert all(b["step"] > a["step"] for a, b in zip(read_log(folder / "log.csv"), read_log(folder / "log.csv")[1:]))
+
+
+def test_full_metric_S_follows_unseen_rooms_where_full_does_not():
+    """The stored result of the scale stage, with margins (mi_lib/checkpoints/README.md, "Does S learn the room?"):
+    on every second image of the test split (4 unseen rooms), S of full_metric ranks the images by their GT median
+    depth and spans > 2.5x, and one dataset-level scale scores far better than full's; full's S is one constant."""
+    from mi_lib.config import apply_overrides
+    from mi_lib.data.loader import make_dataset
+    from mi_lib.scale_report import scale_vs_room
+    (metric, mcfg), (full, _) = load_pretrained("full_metric"), load_pretrained("full")
+    test = make_dataset(apply_overrides(mcfg, {"data.color_aug": False, "data.flip": False}), "test")
+    m, f = (scale_vs_room(x, test, 0.1, 20.0, every=2, progress=False) for x in (metric, full))
+    assert m["spearman"] > SPEARMAN_MIN and m["span"] > 2.5  # measured 3.3x on these 76 images
+    assert f["span"] < 1.001  # the shipped full: one S for every image
+    assert m["global"]["abs_rel"] < 0.8 * f["global"]["abs_rel"]
+    assert m["consistency"] < 0.9 * f["consistency"]
+    assert abs(m["per_image"]["abs_rel"] - f["per_image"]["abs_rel"]) < 0.01  # median scaling is blind to S
