@@ -70,7 +70,7 @@ data:
   color_aug: true
   flip: true
   mode: walkthrough
-  num_scenes: 32
+  num_scenes: 96
   frames_per_scene: 40
   val_scenes: 4
   val_frames_per_scene: 0
