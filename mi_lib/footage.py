@@ -28,6 +28,7 @@ from tqdm.auto import tqdm
 
 __all__ = ["GAPS", "PARALLAX_TARGET_PX", "PARALLAX_FLOOR_PX", "TOO_LITTLE_TRANSLATION",
            "FOV_DEG", "track_points", "rotation_angle_deg", "pair_motion", "measure_motion", "choose_gap",
+           "frame_budget_gaps", "too_few_frames", "MIN_TARGET_SHARE",
            "allowed_gaps", "assumed_intrinsics", "footage_intrinsics", "k_spec", "network_size", "markdown_table"]
 
 #: candidate frame gaps (the training triplet is frames (i - g, i, i + g))
@@ -41,6 +42,11 @@ PARALLAX_TARGET_PX = 2.0
 #: hard floor: below it at every gap there is no depth signal to learn (a pure rotation measures 0.05-0.15 px, the
 #: tracking noise), so the command stops with exit code 3 rather than train a constant depth map for minutes
 PARALLAX_FLOOR_PX = 0.5
+#: short clips: training triplets are the scarce resource. A gap g leaves N - 2 g of N frames as targets, and on the
+#: two real clips measured (16 and 20 frames) the gap that reached the parallax target (4 and 8) left 8 and 4 targets
+#: and trained worse than the constant depth, where gap 2 (12 and 16 targets) beat it; so a gap must keep at least
+#: this share of the frames as targets (mi_lib/checkpoints/README.md, "Your own room")
+MIN_TARGET_SHARE = 0.75
 #: what the user is told when the parallax stays below the target
 TOO_LITTLE_TRANSLATION = "too little translation: move the camera sideways (or walk), do not only turn it"
 FOV_DEG = 60.0      # horizontal field of view assumed for footage without intrinsics
@@ -157,14 +163,40 @@ def measure_motion(frame: Callable[[int], np.ndarray], num_frames: int, K: np.nd
     return rows
 
 
-def choose_gap(rows: list[dict], target: float = PARALLAX_TARGET_PX, floor: float = PARALLAX_FLOOR_PX) -> dict:
+def frame_budget_gaps(num_frames: int, gaps: Sequence[int] = GAPS, share: float = MIN_TARGET_SHARE) -> list[int]:
+    """The gaps that keep at least ``share`` of ``num_frames`` as training targets (N - 2 g >= share N), and at
+    least gap 1 when the footage allows a triplet at all."""
+    keep = [g for g in allowed_gaps(num_frames, gaps) if num_frames - 2 * g >= share * num_frames]
+    return keep or allowed_gaps(num_frames, gaps)[:1]
+
+
+def too_few_frames(num_frames: int, gap: int) -> str:
+    """The warning for footage too short for the gap its parallax needs."""
+    return (f"too few frames for the parallax: the gap that reaches the target ({gap}) would leave {num_frames - 2 * gap}"
+            f" of {num_frames} frames as training targets; film longer (at least {int(8 * gap)} frames) or move the "
+            f"camera further sideways between frames")
+
+
+def choose_gap(rows: list[dict], target: float = PARALLAX_TARGET_PX, floor: float = PARALLAX_FLOOR_PX,
+               num_frames: int | None = None) -> dict:
     """The smallest gap whose median parallax reaches ``target`` and whose next larger gap does too (parallax grows
     with the gap for smooth motion, so a lone hit followed by a dip is taken for estimation noise: on the TUM clip
     gap 2 measured 2.2 px, gap 3 1.8 px, GT ~1.0 and ~1.5 px); else the smallest lone hit; else the gap of the
     largest parallax, with the warning.
 
-    Returns {"gap", "parallax_px", "warning" (``TOO_LITTLE_TRANSLATION`` or None), "below_floor" (bool: even the
+    With ``num_frames``, only the gaps of :func:`frame_budget_gaps` are chosen from; when a larger gap would have
+    reached the target the warning is :func:`too_few_frames`'s.
+
+    Returns {"gap", "parallax_px", "warning" (``TOO_LITTLE_TRANSLATION``, too few frames, or None), "below_floor" (bool: even the
     best gap is under ``floor`` px, or no pair could be tracked)}."""
+    if num_frames is not None:  # only gaps that keep enough training targets (MIN_TARGET_SHARE)
+        budget = set(frame_budget_gaps(num_frames, [r["gap"] for r in rows]))
+        inside = choose_gap([r for r in rows if r["gap"] in budget], target, floor)
+        if inside["warning"] == TOO_LITTLE_TRANSLATION:
+            outside = choose_gap(rows, target, floor)
+            if outside["warning"] is None:  # a larger gap would reach the target: the clip is too short for it
+                inside["warning"] = too_few_frames(num_frames, outside["gap"])
+        return inside
     ok = [r for r in rows if np.isfinite(r["parallax_px"])]
     if not ok:
         return {"gap": rows[0]["gap"] if rows else 1, "parallax_px": float("nan"), "below_floor": True,

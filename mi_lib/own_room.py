@@ -219,7 +219,7 @@ def _measure(a: argparse.Namespace, fo: Footage, size: tuple[int, int]) -> dict:
         raise ValueError(f"{len(fo)} frames: --gap {a.gap} needs at least {2 * a.gap + 1} (frames i - g, i, i + g)")
     rows = fm.measure_motion(fo.frame, len(fo), fo.work_K, size[1] / fo.frame(0).shape[1],
                              (a.gap,) if a.gap else fm.GAPS)
-    pick = fm.choose_gap(rows)
+    pick = fm.choose_gap(rows, num_frames=None if a.gap else len(fo))
     if pick["warning"]:
         print(f"warning: {pick['warning']} (median parallax {pick['parallax_px']:.2f} px at gap {pick['gap']}, "
               f"target {fm.PARALLAX_TARGET_PX} px)", file=sys.stderr)

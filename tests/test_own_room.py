@@ -225,3 +225,19 @@ def test_bad_input_one_clear_error_exit_2(kind, tmp_path, capsys, scene):
     errors = [line for line in err.splitlines() if line.startswith("error:")]
     assert rc == 2 and len(errors) == 1 and re.search(msg, errors[0]), err
     assert not (tmp_path / "out").exists()  # refused before anything was written
+
+
+def test_the_gap_keeps_three_quarters_of_a_short_clip_as_training_targets():
+    """A short clip's gap is capped by its frame budget (footage.MIN_TARGET_SHARE): on 16 frames the parallax
+    target reached only at gap 4 (8 targets left) gives gap 2 and a too-few-frames warning naming what to film; a
+    long clip gets the gap that reaches the target, with no warning."""
+    from mi_lib import footage as fm
+    rows = [{"gap": g, "parallax_px": p} for g, p in ((1, 0.6), (2, 1.2), (3, 1.7), (4, 2.3), (6, 3.4), (8, 4.4))]
+    assert fm.frame_budget_gaps(16) == [1, 2] and fm.frame_budget_gaps(20) == [1, 2] and fm.frame_budget_gaps(5) == [1]
+    short = fm.choose_gap(rows[:4], num_frames=16)
+    assert short["gap"] == 2 and "too few frames" in short["warning"] and "8 of 16" in short["warning"]
+    long = fm.choose_gap(rows, num_frames=200)
+    assert long["gap"] == 4 and long["warning"] is None
+    still = fm.choose_gap([{"gap": 1, "parallax_px": 0.1}, {"gap": 2, "parallax_px": 0.2}], num_frames=16)
+    assert still["warning"] == fm.TOO_LITTLE_TRANSLATION  # no gap reaches it: the camera did not translate
+    assert fm.choose_gap(rows)["gap"] == 4  # without a frame count: the parallax rule alone
