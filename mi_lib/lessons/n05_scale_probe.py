@@ -83,6 +83,17 @@ def scale_probe(steps: int = 200, rooms: int = 8, frames: int = 20, lr: float = 
     return out
 
 
+def _s_vs_gt_axes(ax, lim, title: str) -> None:
+    """Log-log axes of predicted S against the GT median depth (metres), limits ``lim``."""
+    ax.set_xscale("log"), ax.set_yscale("log")
+    ax.set_xlim(lim), ax.set_ylim(lim)
+    ax.set_xlabel("GT median depth (m)")
+    ax.set_ylabel("predicted S (m)")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+
+
 def draw_scale_probe(res: dict, shipped_S=None, shipped_gt=None, figsize=(12, 3.8)):
     """Left: S of each probe room over the steps (solid) and its GT median (dotted, same colour). Right: final S
     against the GT median, train rooms and unseen test rooms, with the shipped model's S if given."""
@@ -105,13 +116,7 @@ def draw_scale_probe(res: dict, shipped_S=None, shipped_gt=None, figsize=(12, 3.
     bx.scatter(res["test_gt"], res["test_S"], c="tab:orange", marker="s", label="probe, unseen test rooms")
     if shipped_S is not None:
         bx.scatter(shipped_gt, shipped_S, c="tab:red", marker="x", label="shipped full")
-    bx.set_xscale("log"), bx.set_yscale("log")
-    bx.set_xlim(lim), bx.set_ylim(lim)
-    bx.set_xlabel("GT median depth (m)")
-    bx.set_ylabel("predicted S (m)")
-    bx.set_title("after training")
-    bx.legend(fontsize=8)
-    bx.grid(alpha=0.3, which="both")
+    _s_vs_gt_axes(bx, lim, "after training")
     fig.tight_layout()
     return fig
 
@@ -129,13 +134,7 @@ def draw_scale_vs_room(reports: dict, figsize=(11, 3.8)):
                    label=f"{name}: Spearman {rep['spearman']:+.2f}")
         bx.hist(np.log10(rep["ratios"]), bins=30, color=c, alpha=0.5,
                 label=f"{name}: std(log) {rep['consistency']:.2f}")
-    ax.set_xscale("log"), ax.set_yscale("log")
-    ax.set_xlim(lim), ax.set_ylim(lim)
-    ax.set_xlabel("GT median depth (m)")
-    ax.set_ylabel("predicted S (m)")
-    ax.set_title("unseen test rooms: S against the room")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3, which="both")
+    _s_vs_gt_axes(ax, lim, "unseen test rooms: S against the room")
     bx.set_xlabel("log10 per-image median-scaling ratio")
     bx.set_ylabel("images")
     bx.set_title("how far each image is from metric")
