@@ -19,7 +19,7 @@ from .data.loader import make_dataset
 from .evaluate import evaluate_depth_model, protocol_for, write_json
 from .train import train
 
-__all__ = ["ABLATION_ROWS", "TABLE1_LABELS", "run_ablation", "evaluate_rows", "format_ablation", "paper_block",
+__all__ = ["ABLATION_ROWS", "TABLE1_LABELS", "run_ablation", "seed_models", "run_seeds", "evaluate_rows", "format_ablation", "paper_block",
            "main"]
 
 # (preset, depth factorization, residual pose blocks) as the paper's Table 3
@@ -99,6 +99,40 @@ def run_ablation(out_dir="runs/ablation", steps: int = 0, width_preset: str = "t
     return rows
 
 
+def seed_models(token: str, out_dir, steps: int = 0, width_preset: str = "tiny", config: str = "demo_synthetic",
+                overrides=(), progress: bool = True) -> tuple:
+    """The four Tables 2-3 rows of one seed: ``token`` "shipped" (the shipped checkpoints) or an integer k, trained
+    resumably in ``out_dir``/<preset> (k = 0, the layout of :func:`run_ablation`) or ``out_dir``/seed<k>/<preset>
+    with ``train.seed=k``. Returns ({preset: model}, the last config)."""
+    models, cfg = {}, None
+    for preset, _, _ in ABLATION_ROWS:
+        if token == "shipped":
+            models[preset], cfg = load_model(shipped_checkpoint(preset))
+            continue
+        k = int(token)
+        d = Path(out_dir) / (preset if k == 0 else f"seed{k}/{preset}")
+        over = [*overrides, f"train.out_dir={d}", f"train.seed={k}", *([f"train.max_steps={steps}"] if steps else [])]
+        cfg = resolve(f"{preset},{width_preset}" if width_preset else preset, config, over)
+        models[preset] = train(cfg, resume=True, progress=progress)["model"].eval()
+    return models, cfg
+
+
+def run_seeds(seeds, out_dir="runs/ablation", eval_rooms: int = 32, eval_frames: int = 10, **kw) -> dict:
+    """Every row for every seed token (:func:`seed_models`), each scored per room on the same ``eval_rooms`` test
+    rooms (:func:`mi_lib.ablation_stats.scoring_config`). Returns {preset: [{room: errors} per seed]}; also written to
+    ``out_dir``/ablation_seeds.json with the seed tokens."""
+    from .ablation_stats import per_room, scoring_config
+    stats: dict = {p: [] for p, _, _ in ABLATION_ROWS}
+    for token in seeds:
+        models, cfg = seed_models(token, out_dir, **kw)
+        test = make_dataset(scoring_config(cfg, eval_rooms, eval_frames), "test")
+        for preset, model in models.items():
+            stats[preset].append(per_room(model, test))
+    write_json({"seeds": list(seeds), "eval_rooms": eval_rooms, "eval_frames": eval_frames, "per_room": stats},
+               Path(out_dir) / "ablation_seeds.json")
+    return stats
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m mi_lib.ablation", description=__doc__.splitlines()[0])
     p.add_argument("--out", default="runs/ablation")
@@ -112,8 +146,23 @@ def main(argv=None) -> int:
                    help="3 / 2: DF x RP rows (Tables 3, 2); 1: the scale-network designs (Table 1)")
     p.add_argument("--width", default="tiny", help="width preset added to each row ('tiny'; '' for the paper's 64)")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="config overrides for every row")
+    p.add_argument("--seeds", default="", help="comma list of training seeds ('shipped' = the shipped checkpoints): "
+                   "mean +- std over seeds and 95%% bootstrap intervals over test rooms (mi_lib.ablation_stats)")
+    p.add_argument("--eval-rooms", type=int, default=32, help="with --seeds: test rooms scored (world seed 0)")
+    p.add_argument("--eval-frames", type=int, default=10, help="with --seeds: frames rendered per test room")
     a = p.parse_args(argv)
     try:
+        if a.seeds:
+            from .ablation_stats import format_seed_table
+            seeds = [s for s in a.seeds.split(",") if s]
+            bad = [s for s in seeds if s != "shipped" and not s.isdigit()]
+            if bad:
+                raise ValueError(f"--seeds takes non-negative integers or 'shipped'; got {', '.join(bad)}")
+            stats = run_seeds(seeds, a.out, a.eval_rooms, a.eval_frames, steps=a.steps, width_preset=a.width,
+                              config=a.config, overrides=a.set)
+            print(f"Ablation over seeds {', '.join(seeds)}: each seed scored on the same {a.eval_rooms} test rooms")
+            print(format_seed_table(stats))
+            return 0
         if a.shipped and a.table == 1:
             raise ValueError("no shipped checkpoints for Table 1's rows: train them (drop --shipped)")
         if a.shipped:

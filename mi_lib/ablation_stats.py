@@ -1,0 +1,90 @@
+"""Statistics of the ablation (Tables 2-3 rows, several training seeds): mean and spread over seeds, and a paired
+bootstrap over test rooms for the difference between two rows.
+
+Why both. A row's AbsRel moves with the training seed (initialisation, batch order, augmentation and, in the
+synthetic world, the training rooms drawn: ``train.seed`` is also the world seed), and with the test rooms it is
+measured on. The seed spread says how much a retrain would move the row; the room bootstrap says how much the
+difference between two rows depends on which rooms were tested. A difference the text interprets should be larger
+than both.
+
+Every seed is evaluated on the *same* test rooms (the test split of world seed 0, ``rooms`` of them), so the
+comparison between rows is paired room by room:
+
+    d_r = mean over seeds of AbsRel_B(room r) - mean over seeds of AbsRel_A(room r)
+    bootstrap: draw R rooms with replacement, mean of d over the draw; repeat ``n_boot`` times; percentile interval.
+
+``python -m mi_lib.ablation --seeds 0,1,2 --eval-rooms 32`` trains (resumably) and prints the table.
+"""
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+
+from .evaluate import evaluate_depth_model, per_scene_errors, protocol_for
+
+__all__ = ["scoring_config", "per_room", "seed_summary", "bootstrap_diff", "room_means", "format_seed_table"]
+
+
+def scoring_config(cfg, rooms: int, frames: int = 0):
+    """``cfg`` with the evaluation world fixed: world seed 0, ``rooms`` test rooms of ``frames`` frames (0: the
+    config's own), so every training seed is scored on the same rooms."""
+    c = copy.deepcopy(cfg)
+    c.train.seed = 0
+    c.data.val_scenes = int(rooms)
+    if frames:
+        c.data.val_frames_per_scene = int(frames)
+    return c
+
+
+def per_room(model, test, max_samples: int = 0) -> dict:
+    """{room: mean errors} of ``model`` on dataset ``test`` under the synthetic protocol (caps 0.1-20 m, per-image
+    median scaling)."""
+    res = evaluate_depth_model(model, test, protocol_for("synthetic"), max_samples=max_samples, progress=False)
+    return per_scene_errors(res)
+
+
+def room_means(per_seed: list, metric: str = "abs_rel") -> dict:
+    """[{room: errors} per seed] -> {room: mean over seeds of ``metric``} (rooms present in every seed)."""
+    common = set.intersection(*(set(d) for d in per_seed))
+    return {r: float(np.mean([d[r][metric] for d in per_seed])) for r in sorted(common)}
+
+
+def seed_summary(per_seed: list, metric: str = "abs_rel") -> dict:
+    """[{room: errors} per seed] -> {"mean", "std" (over seeds, ddof=1; 0 for one seed), "n", "per_seed"}: each
+    seed's value is the mean over rooms."""
+    vals = [float(np.mean([e[metric] for e in d.values()])) for d in per_seed]
+    return {"mean": float(np.mean(vals)), "std": float(np.std(vals, ddof=1)) if len(vals) > 1 else 0.0,
+            "n": len(vals), "per_seed": vals}
+
+
+def bootstrap_diff(a: dict, b: dict, n_boot: int = 4000, level: float = 0.95, seed: int = 0) -> dict:
+    """Paired bootstrap over rooms of mean(b - a). ``a``, ``b``: {room: value} (e.g. :func:`room_means`).
+
+    Returns {"diff": mean over rooms of b - a, "lo", "hi": the percentile interval at ``level``, "rooms": R,
+    "p_better": share of bootstrap draws with b < a}.
+    """
+    rooms = sorted(set(a) & set(b))
+    if len(rooms) < 2:
+        raise ValueError(f"a bootstrap over rooms needs at least 2 shared rooms; got {len(rooms)}")
+    d = np.array([b[r] - a[r] for r in rooms])  # (R,)
+    rng = np.random.default_rng(seed)
+    draws = d[rng.integers(0, len(d), size=(n_boot, len(d)))].mean(axis=1)  # (n_boot,)
+    q = (1 - level) / 2
+    return {"diff": float(d.mean()), "lo": float(np.quantile(draws, q)), "hi": float(np.quantile(draws, 1 - q)),
+            "rooms": len(rooms), "p_better": float((draws < 0).mean())}
+
+
+def format_seed_table(stats: dict, reference: str = "monodepth2", metric: str = "abs_rel") -> str:
+    """stats {preset: [{room: errors} per seed]} -> a table: mean +- std over seeds, and each row's difference to
+    ``reference`` with its 95 % bootstrap interval over rooms (negative = better than the reference)."""
+    lines = [f"{'Model':<16}{'seeds':>6}{metric:>10}{'+- std':>9}   {'vs ' + reference:>12}  95% interval (rooms)"]
+    ref = room_means(stats[reference], metric) if reference in stats else None
+    for name, per_seed in stats.items():
+        s = seed_summary(per_seed, metric)
+        cmp = ""
+        if ref is not None and name != reference:
+            bd = bootstrap_diff(ref, room_means(per_seed, metric))
+            cmp = f"{bd['diff']:+12.3f}  [{bd['lo']:+.3f}, {bd['hi']:+.3f}] over {bd['rooms']} rooms"
+        lines.append(f"{name:<16}{s['n']:>6}{s['mean']:10.3f}{s['std']:9.3f}   {cmp}")
+    return "\n".join(lines)
