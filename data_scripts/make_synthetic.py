@@ -18,7 +18,15 @@ import argparse
 import os
 import sys
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+
+def _synthetic():
+    """The module ``mi_lib.data.synthetic``. ``mi_lib`` imports its public names lazily (mi_lib/__init__.py), so this
+    imports the renderer's needs only (torch, numpy, cv2, mi_lib.geometry, mi_lib.data), not the networks."""
+    from mi_lib.data import synthetic
+    return synthetic
 
 
 class _Parser(argparse.ArgumentParser):
@@ -28,7 +36,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def main(argv=None) -> int:
-    from mi_lib.data.synthetic import MODES, SPLITS, write_sequences
+    synthetic = _synthetic()
+    MODES, SPLITS, write_sequences = synthetic.MODES, synthetic.SPLITS, synthetic.write_sequences
     p = _Parser(description=__doc__.splitlines()[0])
     p.add_argument("--out", required=True, help="output folder (one split per folder)")
     p.add_argument("--scenes", type=int, required=True, help="number of scenes (one sequence each)")
@@ -59,7 +68,7 @@ def cli(argv=None) -> None:
         print("make_synthetic: interrupted; the folder is marked incomplete (readers refuse it): re-run with "
               "--overwrite", file=sys.stderr)
         sys.exit(130)
-    except (ValueError, FileNotFoundError, NotADirectoryError, PermissionError) as e:
+    except (ValueError, OSError) as e:  # OSError: a missing or read-only folder, a full disk
         print(f"make_synthetic: error: {str(e).splitlines()[0] if str(e) else type(e).__name__}", file=sys.stderr)
         sys.exit(2)
     sys.exit(code)

@@ -13,13 +13,15 @@ import argparse
 import sys
 from pathlib import Path
 
-from .checkpoint import CheckpointError, load_model, shipped_checkpoint
+from .checkpoint import load_model, shipped_checkpoint
+from .cli import user_errors
 from .config import resolve
 from .data.loader import make_dataset
 from .evaluate import evaluate_depth_model, protocol_for, write_json
 from .train import train
 
-__all__ = ["ABLATION_ROWS", "TABLE1_LABELS", "run_ablation", "seed_models", "run_seeds", "evaluate_rows", "format_ablation", "paper_block",
+__all__ = ["ABLATION_ROWS", "TABLE1_LABELS", "run_ablation", "seed_models", "run_seeds", "evaluate_rows",
+           "format_ablation", "paper_block",
            "main"]
 
 # (preset, depth factorization, residual pose blocks) as the paper's Table 3
@@ -101,13 +103,15 @@ def run_ablation(out_dir="runs/ablation", steps: int = 0, width_preset: str = "t
 
 def seed_models(token: str, out_dir, steps: int = 0, width_preset: str = "tiny", config: str = "demo_synthetic",
                 overrides=(), progress: bool = True) -> tuple:
-    """The four Tables 2-3 rows of one seed: ``token`` "shipped" (the shipped checkpoints) or an integer k, trained
-    resumably in ``out_dir``/<preset> (k = 0, the layout of :func:`run_ablation`) or ``out_dir``/seed<k>/<preset>
-    with ``train.seed=k``. Returns ({preset: model}, the last config)."""
+    """The four Tables 2-3 rows of one seed: ``token`` "shipped" (the shipped checkpoints,
+    mi_lib/checkpoints/<preset>), "shipped:<world>" (mi_lib/checkpoints/<world>/<preset>, e.g. "shipped:handheld")
+    or an integer k, trained resumably in ``out_dir``/<preset> (k = 0, the layout of :func:`run_ablation`) or
+    ``out_dir``/seed<k>/<preset> with ``train.seed=k``. Returns ({preset: model}, the last config)."""
     models, cfg = {}, None
     for preset, _, _ in ABLATION_ROWS:
-        if token == "shipped":
-            models[preset], cfg = load_model(shipped_checkpoint(preset))
+        if token.startswith("shipped"):
+            folder = f"{token.split(':', 1)[1]}/{preset}" if ":" in token else preset
+            models[preset], cfg = load_model(shipped_checkpoint(folder))
             continue
         k = int(token)
         d = Path(out_dir) / (preset if k == 0 else f"seed{k}/{preset}")
@@ -119,7 +123,8 @@ def seed_models(token: str, out_dir, steps: int = 0, width_preset: str = "tiny",
 
 def run_seeds(seeds, out_dir="runs/ablation", eval_rooms: int = 32, eval_frames: int = 10, **kw) -> dict:
     """Every row for every seed token (:func:`seed_models`), each scored per room on the same ``eval_rooms`` test
-    rooms (:func:`mi_lib.ablation_stats.scoring_config`). Returns {preset: [{room: errors} per seed]}; also written to
+    rooms (:func:`mi_lib.ablation_stats.scoring_config`). Returns {preset: [{room: errors} per seed]} and
+    "constant_depth": [{room: errors}] (the reference, once); also written to
     ``out_dir``/ablation_seeds.json with the seed tokens."""
     from .ablation_stats import per_room, scoring_config
     stats: dict = {p: [] for p, _, _ in ABLATION_ROWS}
@@ -127,12 +132,15 @@ def run_seeds(seeds, out_dir="runs/ablation", eval_rooms: int = 32, eval_frames:
         models, cfg = seed_models(token, out_dir, **kw)
         test = make_dataset(scoring_config(cfg, eval_rooms, eval_frames), "test")
         for preset, model in models.items():
-            stats[preset].append(per_room(model, test))
+            rooms, const = per_room(model, test)
+            stats[preset].append(rooms)
+        stats["constant_depth"] = [const]  # the same for every model and seed: it depends on the GT only
     write_json({"seeds": list(seeds), "eval_rooms": eval_rooms, "eval_frames": eval_frames, "per_room": stats},
                Path(out_dir) / "ablation_seeds.json")
     return stats
 
 
+@user_errors
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m mi_lib.ablation", description=__doc__.splitlines()[0])
     p.add_argument("--out", default="runs/ablation")
@@ -146,40 +154,38 @@ def main(argv=None) -> int:
                    help="3 / 2: DF x RP rows (Tables 3, 2); 1: the scale-network designs (Table 1)")
     p.add_argument("--width", default="tiny", help="width preset added to each row ('tiny'; '' for the paper's 64)")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="config overrides for every row")
-    p.add_argument("--seeds", default="", help="comma list of training seeds ('shipped' = the shipped checkpoints): "
+    p.add_argument("--seeds", default="", help="comma list of training seeds ('shipped' = the shipped checkpoints, "
+                   "'shipped:handheld' those of mi_lib/checkpoints/handheld/): "
                    "mean +- std over seeds and 95%% bootstrap intervals over test rooms (mi_lib.ablation_stats)")
     p.add_argument("--eval-rooms", type=int, default=32, help="with --seeds: test rooms scored (world seed 0)")
     p.add_argument("--eval-frames", type=int, default=10, help="with --seeds: frames rendered per test room")
     a = p.parse_args(argv)
-    try:
-        if a.seeds:
-            from .ablation_stats import format_seed_table
-            seeds = [s for s in a.seeds.split(",") if s]
-            bad = [s for s in seeds if s != "shipped" and not s.isdigit()]
-            if bad:
-                raise ValueError(f"--seeds takes non-negative integers or 'shipped'; got {', '.join(bad)}")
-            stats = run_seeds(seeds, a.out, a.eval_rooms, a.eval_frames, steps=a.steps, width_preset=a.width,
-                              config=a.config, overrides=a.set)
-            print(f"Ablation over seeds {', '.join(seeds)}: each seed scored on the same {a.eval_rooms} test rooms")
-            print(format_seed_table(stats))
-            return 0
-        if a.shipped and a.table == 1:
-            raise ValueError("no shipped checkpoints for Table 1's rows: train them (drop --shipped)")
-        if a.shipped:
-            models = {}
-            for preset, _, _ in ABLATION_ROWS:
-                models[preset], cfg = load_model(shipped_checkpoint(preset))
-            rows = evaluate_rows(models, cfg, a.eval_samples, True)
-            budget = "shipped checkpoints, see mi_lib/checkpoints/README.md"
-        else:
-            rows = run_ablation(a.out, a.steps, a.width, config=a.config, table=a.table, overrides=a.set,
-                                presets=[s for s in a.presets.split(",") if s] or None, eval_samples=a.eval_samples)
-            tc = resolve(None, a.config).train
-            stage1 = f"{tc.pose_stage_steps} pose-stage + " if tc.pose_stage_steps else ""
-            budget = f"{stage1}{a.steps or tc.max_steps} steps per preset, config {a.config}"
-    except (ValueError, FileNotFoundError, CheckpointError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    if a.seeds:
+        from .ablation_stats import format_seed_table
+        seeds = [s for s in a.seeds.split(",") if s]
+        bad = [s for s in seeds if not (s == "shipped" or s.startswith("shipped:") or s.isdigit())]
+        if bad:
+            raise ValueError(f"--seeds takes non-negative integers, 'shipped' or 'shipped:<world>'; got "
+                             f"{', '.join(bad)}")
+        stats = run_seeds(seeds, a.out, a.eval_rooms, a.eval_frames, steps=a.steps, width_preset=a.width,
+                          config=a.config, overrides=a.set)
+        print(f"Ablation over seeds {', '.join(seeds)}: each seed scored on the same {a.eval_rooms} test rooms")
+        print(format_seed_table(stats))
+        return 0
+    if a.shipped and a.table == 1:
+        raise ValueError("no shipped checkpoints for Table 1's rows: train them (drop --shipped)")
+    if a.shipped:
+        models = {}
+        for preset, _, _ in ABLATION_ROWS:
+            models[preset], cfg = load_model(shipped_checkpoint(preset))
+        rows = evaluate_rows(models, cfg, a.eval_samples, True)
+        budget = "shipped checkpoints, see mi_lib/checkpoints/README.md"
+    else:
+        rows = run_ablation(a.out, a.steps, a.width, config=a.config, table=a.table, overrides=a.set,
+                            presets=[s for s in a.presets.split(",") if s] or None, eval_samples=a.eval_samples)
+        tc = resolve(None, a.config).train
+        stage1 = f"{tc.pose_stage_steps} pose-stage + " if tc.pose_stage_steps else ""
+        budget = f"{stage1}{a.steps or tc.max_steps} steps per preset, config {a.config}"
     print(format_ablation(rows, budget, a.table, cfg.data.name if a.shipped else resolve(None, a.config).data.name))
     print()
     print(paper_block(a.table))

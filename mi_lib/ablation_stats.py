@@ -13,7 +13,8 @@ comparison between rows is paired room by room:
     d_r = mean over seeds of AbsRel_B(room r) - mean over seeds of AbsRel_A(room r)
     bootstrap: draw R rooms with replacement, mean of d over the draw; repeat ``n_boot`` times; percentile interval.
 
-``python -m mi_lib.ablation --seeds 0,1,2 --eval-rooms 32`` trains (resumably) and prints the table.
+``python -m mi_lib.ablation --seeds 0,1,2 --eval-rooms 32`` trains (resumably) and prints the table; the
+constant-depth reference (right scale per image, no structure) is scored on the same rooms as a row of its own.
 """
 from __future__ import annotations
 
@@ -37,11 +38,12 @@ def scoring_config(cfg, rooms: int, frames: int = 0):
     return c
 
 
-def per_room(model, test, max_samples: int = 0) -> dict:
-    """{room: mean errors} of ``model`` on dataset ``test`` under the synthetic protocol (caps 0.1-20 m, per-image
-    median scaling)."""
+def per_room(model, test, max_samples: int = 0) -> tuple[dict, dict]:
+    """({room: mean errors} of ``model``, {room: mean errors} of the constant-depth reference) on dataset ``test``
+    under the synthetic protocol (caps 0.1-20 m, per-image median scaling)."""
     res = evaluate_depth_model(model, test, protocol_for("synthetic"), max_samples=max_samples, progress=False)
-    return per_scene_errors(res)
+    const = {**res, "per_image": res["per_image_constant"]}
+    return per_scene_errors(res), per_scene_errors(const)
 
 
 def room_means(per_seed: list, metric: str = "abs_rel") -> dict:

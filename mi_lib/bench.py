@@ -5,6 +5,8 @@
 2. Every preset's step time relative to ``monodepth2`` (256x320 batch 4), parameter counts, tiny vs ResNet-18.
 3. Depth-network inference images/s.
 4. Synthetic rendering frames/s (128x160, 256x320) and data-loader samples/s with 0 and 2 workers.
+5. ``data_scripts/make_synthetic.py`` end to end (a fresh process, start-up included) in frames/s of wall clock and
+   of CPU time, beside the renderer alone in the same run (on shared cores only the ratio compares across runs).
 Runs unchanged on CUDA (``--device cuda``), where peak memory is torch.cuda.max_memory_allocated. The GPU check
 (faithful step with and without AMP, a short training run, one evaluation) is ``python -m mi_lib.gpu_check``.
 """
@@ -12,8 +14,11 @@ from __future__ import annotations
 
 import argparse
 import resource
+import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -25,7 +30,9 @@ from .data.common import make_sample
 from .data.loader import to_device
 from .train import amp_context, amp_dtype, amp_scaler
 
-__all__ = ["fake_batch", "time_train_step", "time_inference", "main"]
+__all__ = ["fake_batch", "time_train_step", "time_inference", "time_make_synthetic", "main"]
+
+MAKE_SYNTHETIC = Path(__file__).resolve().parent.parent / "data_scripts" / "make_synthetic.py"
 
 
 def fake_batch(batch_size: int, height: int, width: int, device, frame_ids=(0, -1, 1), seed: int = 0) -> dict:
@@ -131,15 +138,47 @@ def bench_data(quick: bool) -> None:
         print(f"num_workers={workers}: {n / (time.perf_counter() - t):.1f} samples/s")
 
 
+def time_make_synthetic(scenes: int = 6, frames: int = 10, height: int = 256, width: int = 320) -> dict:
+    """Run ``data_scripts/make_synthetic.py`` in a fresh Python process (imports and start-up included), writing
+    ``scenes`` x ``frames`` frames at (height, width) into a temporary folder. Returns the frame count, wall seconds,
+    frames/s of wall clock and frames per CPU-second (the child's user + system time, less sensitive to other jobs
+    on the cores)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, str(MAKE_SYNTHETIC), "--out", str(Path(tmp) / "out"), "--scenes", str(scenes),
+               "--frames", str(frames), "--height", str(height), "--width", str(width), "--quiet"]
+        before, t = resource.getrusage(resource.RUSAGE_CHILDREN), time.perf_counter()
+        subprocess.run(cmd, check=True, capture_output=True)
+        wall, after = time.perf_counter() - t, resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+    n = scenes * frames
+    return {"frames": n, "wall_s": wall, "frames_per_s": n / wall, "frames_per_cpu_s": n / cpu}
+
+
+def bench_make_synthetic(quick: bool) -> None:
+    """Section 5: make_synthetic.py end to end at 256x320 against the renderer alone, measured in the same run."""
+    if not MAKE_SYNTHETIC.is_file():
+        print(f"\n(make_synthetic benchmark skipped: {MAKE_SYNTHETIC} not found)")
+        return
+    from .data.synthetic import bench_render
+    scenes, frames = (2, 5) if quick else (6, 10)
+    print(f"\n## data_scripts/make_synthetic.py end to end ({scenes} scenes x {frames} frames, 256x320, start-up "
+          f"included)")
+    render = bench_render(256, 320, 10 if quick else 40)
+    r = time_make_synthetic(scenes, frames)
+    print(f"renderer alone: {render:.1f} frames/s")
+    print(f"make_synthetic: {r['frames_per_s']:.1f} frames/s ({r['frames']} frames in {r['wall_s']:.1f} s), "
+          f"{r['frames_per_cpu_s']:.1f} frames per CPU-second; {r['frames_per_s'] / render:.2f}x the renderer alone")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m mi_lib.bench", description=__doc__.splitlines()[0])
     p.add_argument("--device", default="auto")
     p.add_argument("--quick", action="store_true", help="fewer steps and presets")
-    p.add_argument("--only", default="", help="comma list of sections: step,presets,inference,data")
+    p.add_argument("--only", default="", help="comma list of sections: step,presets,inference,data,write")
     a = p.parse_args(argv)
     device = torch.device("cuda" if a.device == "auto" and torch.cuda.is_available() else
                           ("cpu" if a.device == "auto" else a.device))
-    only = set(a.only.split(",")) if a.only else {"step", "presets", "inference", "data"}
+    only = set(a.only.split(",")) if a.only else {"step", "presets", "inference", "data", "write"}
     name = torch.cuda.get_device_name(device) if device.type == "cuda" else f"CPU, {torch.get_num_threads()} threads"
     print(f"# mi_lib benchmark on {name}, torch {torch.__version__}")
     steps = 2 if a.quick else 3
@@ -165,6 +204,8 @@ def main(argv=None) -> int:
             print(f"{pr:>12} {h}x{w} batch 4: {time_inference(pr, 4, h, w, device):.1f} img/s")
     if "data" in only:
         bench_data(a.quick)
+    if "write" in only:
+        bench_make_synthetic(a.quick)
     return 0
 
 

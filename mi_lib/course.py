@@ -31,6 +31,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from .cli import user_errors
+
 __all__ = ["BEGIN", "END", "student_source", "student_notebook", "exercises", "write_student_edition",
            "graded_results", "main"]
 
@@ -137,6 +139,7 @@ def graded_results(path: Path, timeout: int = 600, cwd: Path | None = None) -> d
             for c in nb.cells if c.cell_type == "code" and _meta(c).get("grade")}
 
 
+@user_errors
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m mi_lib.course", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -146,17 +149,13 @@ def main(argv=None) -> int:
     ls = sub.add_parser("list", help="print the exercise table of the course")
     ls.add_argument("--src", default="notebooks")
     a = ap.parse_args(argv)
-    try:
-        if a.cmd == "student":
-            paths = write_student_edition(Path(a.src), Path(a.out))
-            print(f"student edition: {len(paths)} notebooks in {a.out} (solutions removed, outputs cleared)")
-        else:
-            for p in sorted(Path(a.src).glob("[0-9][0-9]_*.ipynb")):
-                for ex in exercises(json.loads(p.read_text())):
-                    print(f"{p.name}\t{ex['id']}\t{ex['points']}\t{ex['title']}")
-    except (ValueError, OSError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    if a.cmd == "student":
+        paths = write_student_edition(Path(a.src), Path(a.out))
+        print(f"student edition: {len(paths)} notebooks in {a.out} (solutions removed, outputs cleared)")
+    else:
+        for p in sorted(Path(a.src).glob("[0-9][0-9]_*.ipynb")):
+            for ex in exercises(json.loads(p.read_text())):
+                print(f"{p.name}\t{ex['id']}\t{ex['points']}\t{ex['title']}")
     return 0
 
 

@@ -21,7 +21,8 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
-from .checkpoint import CheckpointError, load_model, shipped_checkpoint
+from .checkpoint import load_model, shipped_checkpoint
+from .cli import user_errors
 from .config import check_config, resolve
 from .data.loader import make_dataset
 from .evaluate import evaluate_depth_model, format_table, protocol_for, write_json
@@ -195,6 +196,7 @@ def run_demo(out_dir="runs/demo", minutes: float = 6.0, from_scratch: bool = Fal
     return {"rows": rows, "summary": summary, "better": better, "bar_seconds": bar_seconds}
 
 
+@user_errors
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m mi_lib.demo", description=__doc__.splitlines()[0])
     p.add_argument("--out", default="runs/demo")
@@ -207,9 +209,6 @@ def main(argv=None) -> int:
     torch.set_num_threads(max(1, torch.get_num_threads()))
     try:
         run_demo(a.out, a.minutes, a.from_scratch, a.preset, a.eval_samples)
-    except (ValueError, FileNotFoundError, CheckpointError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt as e:  # Ctrl-C: one line, no evaluation of a half-trained model, exit 130
         print(f"demo: interrupted{' ' + str(e) if str(e) else ''}; nothing evaluated, no metrics written",
               file=sys.stderr)

@@ -4,7 +4,10 @@ metrics table in the paper's layout, pose evaluation (ATE, RPE m, RPE deg; appen
 ``python -m mi_lib.evaluate --checkpoint runs/x/last.pt --data synthetic [--root DIR] [--out DIR]`` (default
 ``--out``: ``runs/eval/<run>`` under the working directory, never beside the checkpoint, which may lie in the package)
 prints the depth table beside the paper's rows; for 7-Scenes also per scene beside Table 5; ``--data euroc --split
-odometry`` prints ATE / RPE per sequence (V1_03, V2_01) beside Table 7.
+odometry`` prints ATE / RPE per sequence (V1_03, V2_01) beside Table 7. NYUv2's test protocol: ``--crop bian``
+(default) or ``p2net``, ``--input-crop edge`` (the training crop, default with bian), ``eval`` (P2Net's: the crop
+itself, default with p2net) or ``none`` (SC-Depth's whole image); :mod:`mi_lib.data.registry` says which public code
+does what.
 """
 from __future__ import annotations
 
@@ -19,6 +22,7 @@ import torch
 import torch.nn.functional as F
 from tqdm.auto import tqdm
 
+from .cli import user_errors
 from .data.registry import EvalProtocol, get_protocol
 from .metrics import average_errors, compute_ate, compute_rpe, evaluate_depth
 
@@ -32,10 +36,20 @@ TABLE_COLUMNS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
 Protocol = EvalProtocol
 
 
-def protocol_for(name: str) -> Protocol:
+def protocol_for(name: str, crop: str | None = None, input_crop: str | None = None) -> Protocol:
     """The evaluation protocol of ``--data name`` (:func:`mi_lib.data.registry.get_protocol`; synthetic: caps
-    0.1-20 m)."""
-    return get_protocol(name)
+    0.1-20 m; NYUv2: ``crop`` "bian" | "p2net", ``input_crop`` "edge" | "eval" | "none", the region of the test
+    image fed to the network)."""
+    return get_protocol(name, crop, input_crop)
+
+
+def _check_input_region(dataset, protocol: Protocol) -> None:
+    """ValueError when ``dataset`` feeds another input region than ``protocol`` maps its crop into (a NYUv2 test
+    set built for one protocol, scored under another)."""
+    region = getattr(dataset, "input_crop", None)
+    if region is not None and protocol.input_crop is not None and tuple(region) != tuple(protocol.input_crop):
+        raise ValueError(f"the dataset feeds the region {tuple(region)} of each test image, the protocol expects "
+                         f"{tuple(protocol.input_crop)}: build it with make_dataset(cfg, split, protocol=protocol)")
 
 
 @torch.no_grad()
@@ -43,11 +57,14 @@ def evaluate_depth_model(model, dataset, protocol: Protocol | None = None, devic
                          batch_size: int = 4, progress: bool = True, keep_predictions: int = 0) -> dict:
     """Depth metrics of ``model`` on every sample with "depth_gt" (metres), and the constant-depth reference.
 
-    Predictions are upsampled (bilinear) to the GT size; crops given at 640x480 are scaled to it.
+    Predictions are upsampled (bilinear) to the GT size; crops given at 640x480 are mapped onto it
+    (:meth:`Protocol.crop_at`: into the protocol's ``input_crop`` region, which must be the one ``dataset`` feeds).
     Returns {"model": mean errors, "constant_depth": mean errors of a constant prediction (median scaled),
-    "ratios": per-image median ratios, "n": images, "predictions": first ``keep_predictions`` (image, pred, gt)}.
+    "ratios": per-image median ratios, "n": images, "predictions": first ``keep_predictions`` (image, pred, gt),
+    "per_image" / "per_image_constant": each image's errors, "scenes": each image's scene}.
     """
     protocol = protocol or Protocol()
+    _check_input_region(dataset, protocol)
     model = model.to(device).eval()
     n = len(dataset) if max_samples <= 0 else min(max_samples, len(dataset))
     errs, const, ratios, kept, scenes = [], [], [], [], []
@@ -67,7 +84,7 @@ def evaluate_depth_model(model, dataset, protocol: Protocol | None = None, devic
     if not errs:
         raise ValueError("the evaluation set has no samples with ground-truth depth")
     return {"model": average_errors(errs), "constant_depth": average_errors(const), "ratios": ratios, "n": len(errs),
-            "predictions": kept, "per_image": errs, "scenes": scenes}
+            "predictions": kept, "per_image": errs, "per_image_constant": const, "scenes": scenes}
 
 
 def per_scene_errors(res: dict) -> dict:
@@ -125,7 +142,7 @@ def evaluate_poses(model, sequences, device="cpu") -> dict:
         rel_gt, rel_pr = [], []  # T_src_tgt of (target j, source j + 1) = T_c(j+1)_cj
         for s in seq:
             batch = {k: v[None].to(device) for k, v in s.items() if isinstance(v, torch.Tensor)}
-            d = model.depth_forward(batch[("color", 0, 0)])[("depth", 0)]
+            d = model.depth_forward(batch[("color", 0, 0)])[("depth", 0, 0)]
             out = model.pose_net(batch[("color", 0, 0)], batch[("color", 1, 0)], torch.tensor([True], device=device),
                                  d, batch[("K", 0)], batch[("inv_K", 0)])
             rel_gt.append(batch[("T_gt", 1)][0].double().cpu().numpy())
@@ -174,13 +191,15 @@ def _check_counts(a) -> None:
                              f"got {value}")
 
 
-def _print_depth(cfg, split: str, res: dict) -> dict:
-    """The depth table beside the paper's rows (per scene for 7-Scenes, Table 5); returns metrics.json's content."""
+def _print_depth(cfg, split: str, res: dict, protocol: Protocol) -> dict:
+    """The depth table beside the paper's rows (per scene for 7-Scenes, Table 5); returns metrics.json's content
+    (with the protocol: crop and input region at 640x480, None = none / the whole frame)."""
     from .data.registry import PAPER_ROWS
     rows = {cfg.preset: res["model"], "constant_depth": res["constant_depth"]}
     rows.update({f"paper: {name}": vals for name, vals in PAPER_ROWS.get(cfg.data.name, {}).items()})
-    print(format_table(rows, title=f"{cfg.data.name} {split}, {res['n']} images, median-scaled"))
-    out = {cfg.preset: res["model"], "constant_depth": res["constant_depth"], "n": res["n"]}
+    print(format_table(rows, title=f"{cfg.data.name} {split}, {res['n']} images, median-scaled ({protocol.note})"))
+    out = {cfg.preset: res["model"], "constant_depth": res["constant_depth"], "n": res["n"],
+           "protocol": {"note": protocol.note, "crop": protocol.crop, "input_crop": protocol.input_crop}}
     if cfg.data.name == "7scenes":
         scenes = seven_scenes_rows(res, cfg.preset)
         print(format_table(scenes, ("abs_rel", "a1"), title="\nTable 5, per scene (paper: after fine-tuning on "
@@ -200,10 +219,10 @@ def _evaluate(a, model, cfg, out: Path) -> int:
         write_json(rows, out / "odometry.json")
         print(f"wrote {out / 'odometry.json'}")
         return 0
-    ds = make_dataset(cfg, a.split, depth=True)  # scoring needs GT depth, even on the train split
-    res = evaluate_depth_model(model, ds, protocol_for(cfg.data.name), max_samples=a.max_samples,
-                               keep_predictions=a.figures)
-    write_json(_print_depth(cfg, a.split, res), out / "metrics.json")
+    protocol = protocol_for(cfg.data.name, a.crop, a.input_crop)
+    ds = make_dataset(cfg, a.split, depth=True, protocol=protocol)  # GT depth even on the train split
+    res = evaluate_depth_model(model, ds, protocol, max_samples=a.max_samples, keep_predictions=a.figures)
+    write_json(_print_depth(cfg, a.split, res, protocol), out / "metrics.json")
     if res["predictions"]:
         from .viz import save_depth_figures
         save_depth_figures(res["predictions"], out / "figures")
@@ -211,8 +230,9 @@ def _evaluate(a, model, cfg, out: Path) -> int:
     return 0
 
 
+@user_errors
 def main(argv=None) -> int:
-    from .checkpoint import CheckpointError, load_model
+    from .checkpoint import load_model
     from .config import apply_overrides, unaugmented
     from .runlock import check_writable
     p = argparse.ArgumentParser(prog="python -m mi_lib.evaluate", description=__doc__.splitlines()[0])
@@ -223,20 +243,21 @@ def main(argv=None) -> int:
     p.add_argument("--max-samples", type=int, default=0, help="images to score (0: the whole split)")
     p.add_argument("--out", default=None, help="folder for metrics.json and figures (default: runs/eval/<run>)")
     p.add_argument("--figures", type=int, default=4, help="qualitative figures to write")
+    p.add_argument("--crop", default=None, choices=("bian", "p2net"),
+                   help="NYUv2 evaluation crop: bian (default; Bian et al. / SC-Depth, the paper's) or p2net")
+    p.add_argument("--input-crop", default=None, choices=("edge", "eval", "none"),
+                   help="NYUv2 test input region: edge (the training crop; default with bian), eval (the crop "
+                        "itself: P2Net, default with p2net), none (the whole image: SC-Depth)")
     a = p.parse_args(argv)
-    try:
-        _check_counts(a)
-        model, cfg = load_model(a.checkpoint)
-        out = check_writable(a.out or default_out(a.checkpoint), "--out folder")
-        if a.data:
-            apply_overrides(cfg, {"data.name": a.data})
-        if a.root:
-            apply_overrides(cfg, {"data.root": a.root})
-        cfg = unaugmented(cfg)  # evaluate on the frames as they are
-        return _evaluate(a, model, cfg, out)
-    except (ValueError, OSError, CheckpointError) as e:  # OSError: also a full disk while writing
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    _check_counts(a)
+    model, cfg = load_model(a.checkpoint)
+    out = check_writable(a.out or default_out(a.checkpoint), "--out folder")
+    if a.data:
+        apply_overrides(cfg, {"data.name": a.data})
+    if a.root:
+        apply_overrides(cfg, {"data.root": a.root})
+    cfg = unaugmented(cfg)  # evaluate on the frames as they are
+    return _evaluate(a, model, cfg, out)
 
 
 if __name__ == "__main__":

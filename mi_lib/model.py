@@ -6,12 +6,14 @@ Depth. The Monodepth2 depth decoder's sigmoid output sigma (B, 1, H_s, W_s) is t
 * factorized (Sec. 3.2): relative depth r = 1 / (1 + (1/rel_min - 1) sigma) in [rel_min, 1] and depth = S * r, with
   S (B, 1) metres the global scale of the image from the scale network. S is therefore the depth of the far point
   (sigma = 0) and depth >= rel_min * S.
-  With ``rel_normalize`` (a CPU-recipe switch) r is divided by its geometric mean over the image, so S is the
+  With ``recipe.rel_normalize`` (a CPU-recipe switch) r is divided by its geometric mean over the image, so S is the
   image's geometric-mean depth: otherwise the decoder can put the metres into r itself (r spans 100x) and leave S
   a constant, which is what the first shipped models did (``python -m mi_lib.scale_report``).
 Pose. ``ResidualPoseNet`` (Sec. 3.3) gives the final ``T_src_tgt`` per source; the synthesized views used by the
 loss warp the original source once with that pose (Eq. 2, 4), for each scale's depth upsampled to full size
-(Monodepth2), or, with ``v1_multiscale``, the source at scale s with the depth at scale s (Monodepth v1).
+(Monodepth2), or, with ``recipe.v1_multiscale``, the source at scale s with the depth at scale s (Monodepth v1).
+``forward(..., poses=...)`` takes the poses from elsewhere instead (the GT ones of :func:`gt_poses`, for the
+diagnostics and the scale stage: ``model.diagnostics.oracle_pose``, supplied by :func:`mi_lib.train_step.train_step`).
 
 Precision. Under ``torch.autocast`` (``train.amp``) the networks run in half precision, but depth, scale, poses and
 every warp are computed in float32 with autocast off (:func:`mi_lib.residual_pose.full_precision_warp`): a
@@ -23,8 +25,8 @@ torchvision's ImageNet weights, as Monodepth2 and the paper do (:func:`mi_lib.ne
 With PyTorch's default init the sigmoid starts near 0.5, i.e. depth ~0.2 m (Monodepth2's range) or
 ~0.02 S (factorized): far nearer than any indoor scene, so the first updates push every pixel far, and a large
 learning rate drives the sigmoid into saturation, where depth is constant and the gradient is gone (measured on the
-synthetic world, oracle poses, lr 1e-3: constant depth within 100 steps). ``init_depth`` sets the disparity convs'
-biases so that training starts at a plausible depth instead (see :meth:`MonoIndoor.init_depth_bias`).
+synthetic world, oracle poses, lr 1e-3: constant depth within 100 steps). ``recipe.init_depth`` sets the disparity
+convs' biases so that training starts at a plausible depth instead (see :meth:`MonoIndoor.init_depth_bias`).
 """
 from __future__ import annotations
 
@@ -34,18 +36,24 @@ from torch import nn
 
 from .config import ModelConfig
 from .geometry import depth_to_disp, disp_to_depth
-from .networks import DepthDecoder, ResnetEncoder, build_scale_net, decoder_channels, full_precision
+from .networks import DepthDecoder, ResnetEncoder, decoder_channels, full_precision, scale_net_from_config
 from .residual_pose import ResidualPoseNet, full_precision_warp
 
-__all__ = ["MonoIndoor"]
+__all__ = ["MonoIndoor", "gt_poses"]
+
+
+def gt_poses(inputs: dict, frame_ids=(0, -1, 1)) -> dict:
+    """{f: the batch's GT ``T_src_tgt`` ("T_gt", f) (B, 4, 4)} for every source f of ``frame_ids``: the poses
+    :meth:`MonoIndoor.forward` takes in place of the pose network's (``model.diagnostics.oracle_pose``)."""
+    return {f: inputs[("T_gt", f)] for f in frame_ids if f != 0}
 
 
 class MonoIndoor(nn.Module):
     """Depth network (+ scale network) and residual pose network.
 
-    ``forward(inputs, compute_source_depth=True)`` takes a batch in the sample layout (``mi_lib.data.common``) and
-    returns the outputs dict: ("disp", s), ("depth", 0, s), ("color", f, s), ("T", f), ("depth_src", f),
-    "scale", "scale_probs", "attention", ("T_init", f), ("T_res", f, i), ("color_stage", f, i).
+    ``forward(inputs, compute_source_depth=True, poses=None)`` takes a batch in the sample layout
+    (``mi_lib.data.common``) and returns the outputs dict: ("disp", s), ("depth", 0, s), ("color", f, s), ("T", f),
+    ("depth_src", f), "scale", "scale_probs", "attention", ("T_init", f), ("T_res", f, i), ("color_stage", f, i).
     """
 
     def __init__(self, config: ModelConfig | None = None, *, load_imagenet: bool | None = None):
@@ -62,26 +70,13 @@ class MonoIndoor(nn.Module):
         self.depth_encoder = ResnetEncoder(cfg.num_layers, pretrained=imagenet, num_input_images=1, width=cfg.width)
         self.depth_decoder = DepthDecoder(self.depth_encoder.num_ch_enc, self.scales,
                                           num_ch_dec=decoder_channels(cfg.width))
-        self.scale_net = self._build_scale_net(cfg, imagenet) if cfg.depth_factorization else None
-        self.pose_net = ResidualPoseNet(num_layers=cfg.num_layers, width=cfg.pose_width or cfg.width,
-                                        num_residual=cfg.num_residual, pretrained=imagenet,
-                                        zero_init_residual=cfg.residual_zero_init, encoder=cfg.pose_encoder,
-                                        zero_init_initial=cfg.pose_zero_init, rot_scale=cfg.pose_rot_scale,
-                                        trans_scale=cfg.pose_trans_scale)
-        if cfg.init_depth > 0:
-            self.init_depth_bias(cfg.init_depth)
-
-    def _build_scale_net(self, cfg: ModelConfig, imagenet: bool) -> nn.Module:
-        """The scale network of ``cfg.scale_net``: the regressor on the shared depth-encoder features (econv5), or
-        ScaleCNN / ScaleNet with their own ResNet-18 on the image, ImageNet-initialised when ``imagenet`` (Table 1
-        rows I-II: "pre-trained ResNet-18")."""
-        kw = dict(attention=cfg.scale_attention, head=cfg.scale_head, num_bins=cfg.scale_bins, d_max=cfg.d_max,
-                  dropout=cfg.scale_dropout, fc_act=cfg.scale_fc_act)
-        if cfg.scale_net == "regressor":
-            kw.update(in_channels=self.depth_encoder.num_ch_enc[-1], width_mult=cfg.width / 64)
-        else:
-            kw.update(num_layers=18, width=cfg.width, pretrained=imagenet)
-        return build_scale_net(cfg.scale_net, **kw)
+        self.scale_net = None  # the regressor on econv5, or ScaleCNN / ScaleNet with their own ImageNet ResNet-18
+        if cfg.depth_factorization:
+            self.scale_net = scale_net_from_config(cfg, in_channels=self.depth_encoder.num_ch_enc[-1],
+                                                   pretrained=imagenet)
+        self.pose_net = ResidualPoseNet.from_config(cfg, pretrained=imagenet)
+        if cfg.recipe.init_depth > 0:
+            self.init_depth_bias(cfg.recipe.init_depth)
 
     def init_depth_bias(self, depth: float) -> float:
         """Set every disparity conv's bias to logit(sigma0), where sigma0 is the sigmoid value giving ``depth`` metres.
@@ -91,7 +86,7 @@ class MonoIndoor(nn.Module):
         Returns sigma0.
         """
         c = self.config
-        if self.scale_net is not None and c.rel_normalize:  # depth = S x shape: start S itself at ``depth``
+        if self.scale_net is not None and c.recipe.rel_normalize:  # depth = S x shape: start S itself at ``depth``
             head = getattr(self.scale_net, "regressor", self.scale_net).head
             head.init_scale(depth)
             return 0.5  # the decoder's sigmoid keeps its start (any constant map is normalised to 1)
@@ -119,12 +114,12 @@ class MonoIndoor(nn.Module):
         if scale is None:
             return disp_to_depth(disp, self.config.min_depth, self.config.max_depth)[1]
         rel = disp_to_depth(disp, self.config.rel_min, 1.0)[1]  # (N, 1, H, W) in [rel_min, 1]
-        if self.config.rel_normalize:  # geometric mean 1 per image: S carries the whole scale
+        if self.config.recipe.rel_normalize:  # geometric mean 1 per image: S carries the whole scale
             rel = rel / rel.log().mean(dim=(1, 2, 3), keepdim=True).exp()
         return scale.clamp_min(1e-3).view(-1, 1, 1, 1) * rel  # the bins start at 0: keep depth > 0
 
     def depth_forward(self, images: torch.Tensor) -> dict:
-        """images (N, 3, H, W) in [0, 1] -> {("disp", s), ("depth", s) full-res metres, "scale", ...}."""
+        """images (N, 3, H, W) in [0, 1] -> {("disp", s), ("depth", 0, s) full-res metres, "scale", ...}."""
         feats = self.depth_encoder(images)
         out = dict(self.depth_decoder(feats))
         scale = None
@@ -139,18 +134,22 @@ class MonoIndoor(nn.Module):
         H, W = images.shape[-2:]
         for s in self.scales:
             disp = full_precision(out[("disp", s)])  # float32 under AMP
-            if s and not self.config.v1_multiscale:  # v1: ("depth", s) stays at (H/2^s, W/2^s)
+            if s and not self.config.recipe.v1_multiscale:  # v1: ("depth", 0, s) stays at (H/2^s, W/2^s)
                 disp = F.interpolate(disp, (H, W), mode="bilinear", align_corners=False)
-            out[("depth", s)] = self._to_depth(disp, scale)
+            out[("depth", 0, s)] = self._to_depth(disp, scale)
         return out
 
     @torch.no_grad()
     def predict_depth(self, images: torch.Tensor) -> torch.Tensor:
         """Inference: images (B, 3, H, W) in [0, 1] -> depth (B, 1, H, W) metres (scale 0)."""
-        return self.depth_forward(images)[("depth", 0)]
+        return self.depth_forward(images)[("depth", 0, 0)]
 
     # ----------------------------------------------------------------------------------------------- batch
-    def forward(self, inputs: dict, compute_source_depth: bool = True) -> dict:
+    def forward(self, inputs: dict, compute_source_depth: bool = True, poses: dict | None = None) -> dict:
+        """The outputs dict of a batch (see the class docstring). ``compute_source_depth``: also the sources' depth
+        ("depth_src", f), for Eq. 6. ``poses``: {f: ``T_src_tgt`` (B, 4, 4)} for every source f, used in place of the
+        pose network (e.g. :func:`gt_poses`); then ("T", f) = ("T_init", f) = poses[f] and there are no residual
+        stages."""
         target = inputs[("color_aug", 0, 0)]
         B, _, H, W = target.shape
         sources = [f for f in self.frame_ids if f != 0]
@@ -159,13 +158,13 @@ class MonoIndoor(nn.Module):
         outputs = {}
         for s in self.scales:
             outputs[("disp", s)] = d[("disp", s)][:B]
-            outputs[("depth", 0, s)] = d[("depth", s)][:B]
+            outputs[("depth", 0, s)] = d[("depth", 0, s)][:B]
         for key in ("scale", "scale_probs", "attention"):
             if key in d:
                 outputs[key] = d[key][:B]
         if compute_source_depth:
             for j, f in enumerate(sources):
-                outputs[("depth_src", f)] = d[("depth", 0)][B * (j + 1):B * (j + 2)]
+                outputs[("depth_src", f)] = d[("depth", 0, 0)][B * (j + 1):B * (j + 2)]
         if not sources:
             return outputs
 
@@ -174,13 +173,13 @@ class MonoIndoor(nn.Module):
         K, inv_K = inputs[("K", 0)].repeat(n, 1, 1), inputs[("inv_K", 0)].repeat(n, 1, 1)
         later = torch.tensor([f > 0 for f in sources], device=target.device).repeat_interleave(B)
         src_aug = torch.cat([inputs[("color_aug", f, 0)] for f in sources])
-        if self.config.oracle_pose:  # diagnostics: the GT relative poses replace the pose network
-            T_gt = torch.cat([inputs[("T_gt", f)] for f in sources])
-            pose = {"T": T_gt, "T_init": T_gt, "T_res": [], "views": []}
+        if poses is not None:  # given (e.g. the GT relative poses): the pose network is not run
+            T_given = torch.cat([poses[f] for f in sources])
+            pose = {"T": T_given, "T_init": T_given, "T_res": [], "views": []}
         else:
             pose = self.pose_net(target.repeat(n, 1, 1, 1), src_aug, later,
                                  outputs[("depth", 0, 0)].repeat(n, 1, 1, 1), K, inv_K)
-        v1 = self.config.v1_multiscale
+        v1 = self.config.recipe.v1_multiscale
         for j, f in enumerate(sources):
             sl = slice(B * j, B * (j + 1))
             outputs[("T", f)] = pose["T"][sl]

@@ -30,13 +30,14 @@ import cv2
 import numpy as np
 
 from . import footage as fm
+from .cli import user_errors
 
 __all__ = ["Footage", "load_footage", "make_config", "run", "main"]
 
 WORK_WIDTH = 320          # frames wider than this are downscaled for tracking and the outputs
 MAX_VIDEO_FRAMES = 300    # a longer video is subsampled to about this many frames (held in memory)
 MAX_DEPTH_MAPS = 24       # depth maps written, evenly spread over the footage
-EXIT_BAD_INPUT, EXIT_NO_PARALLAX = 2, 3
+EXIT_NO_PARALLAX = 3      # exit code: the footage barely moves (a user error is mi_lib.cli's exit 2)
 
 
 @dataclass
@@ -162,7 +163,7 @@ def _loss_plot(log_csv: Path, path: Path) -> list:
     """``loss.png`` of the training log (atomic); returns its (step, loss) rows."""
     from matplotlib.figure import Figure
     from .data.io import atomic_path
-    from .logging import read_log
+    from .training_log import read_log
     rows = [(r["step"], r["loss"]) for r in read_log(log_csv) if r.get("split") == "train" and "loss" in r]
     fig = Figure(figsize=(5, 3), layout="tight")
     ax = fig.add_subplot(xlabel="step", ylabel="training loss (Eq. 7)")
@@ -296,9 +297,8 @@ def _size(text: str) -> tuple[int, int]:
     return int(parts[0]), int(parts[1])
 
 
+@user_errors
 def main(argv=None) -> int:
-    from .checkpoint import CheckpointError, NonFiniteWeights
-    from .train import NonFiniteLoss
     p = argparse.ArgumentParser(prog="python -m mi_lib.own_room", description=__doc__.splitlines()[0])
     p.add_argument("input", help="a video, an image folder, an RGB-D (7-Scenes layout) or a TUM sequence folder")
     p.add_argument("--out", required=True, help="output folder")
@@ -315,13 +315,9 @@ def main(argv=None) -> int:
     threads = os.environ.get("OMP_NUM_THREADS", "")
     a.command = (f"OMP_NUM_THREADS={threads} " if threads else "") + "python -m mi_lib.own_room " + " ".join(
         sys.argv[1:] if argv is None else map(str, argv))
-    try:
-        if a.minutes < 0 or a.steps < 0 or a.gap < 0 or not a.minutes + a.steps > 0 or not a.depth_scale > 0:
-            raise ValueError("--minutes, --steps, --gap must be >= 0 (one budget > 0) and --depth-scale > 0")
-        return run(a)
-    except (ValueError, OSError, CheckpointError, NonFiniteLoss, NonFiniteWeights) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    if a.minutes < 0 or a.steps < 0 or a.gap < 0 or not a.minutes + a.steps > 0 or not a.depth_scale > 0:
+        raise ValueError("--minutes, --steps, --gap must be >= 0 (one budget > 0) and --depth-scale > 0")
+    return run(a)
 
 
 if __name__ == "__main__":

@@ -40,7 +40,7 @@ def fuse_keyframes(model, images: list, K: np.ndarray, device="cpu", max_depth_p
     xyz, rgb, prev = [], [], None
     for img in images:
         x = _tensor(img, device)
-        depth = model.depth_forward(x)[("depth", 0)]  # (1, 1, h, w) metres
+        depth = model.depth_forward(x)[("depth", 0, 0)]  # (1, 1, h, w) metres
         if prev is not None:
             later = torch.tensor([True], device=device)
             T = model.pose_net(prev[0], x, later, prev[1], K4, inv_K)["T"]  # T_src_tgt: previous -> this frame

@@ -17,6 +17,8 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from .cli import user_errors
+
 __all__ = ["predict_image", "frame_names", "iter_frames", "predict_path", "depth_to_mm", "write_depth_pngs", "main"]
 
 IMAGE_EXT = {".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".tif", ".tiff"}
@@ -126,8 +128,9 @@ def write_depth_pngs(out_dir, name: str, depth: np.ndarray) -> tuple[Path, Path]
     return colour, mm
 
 
+@user_errors
 def main(argv=None) -> int:
-    from .checkpoint import CheckpointError, load_model, shipped_checkpoint
+    from .checkpoint import load_model, shipped_checkpoint
     from .runlock import check_writable
     p = argparse.ArgumentParser(prog="python -m mi_lib.predict", description=__doc__.splitlines()[0])
     p.add_argument("path", help="an image, a folder of images, or a video")
@@ -137,16 +140,12 @@ def main(argv=None) -> int:
     p.add_argument("--height", type=int, default=0, help="network input height (default: the training height)")
     p.add_argument("--width", type=int, default=0)
     a = p.parse_args(argv)
-    try:
-        ckpt = a.checkpoint or shipped_checkpoint(a.shipped)
-        model, cfg = load_model(ckpt)
-        device = "cuda" if torch.cuda.is_available() else "cpu"
-        model.to(device)
-        check_writable(a.out, "--out folder")
-        n = predict_path(model, a.path, a.out, a.height or cfg.data.height, a.width or cfg.data.width, device)
-    except (ValueError, OSError, CheckpointError) as e:  # OSError: e.g. a full disk while writing
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    ckpt = a.checkpoint or shipped_checkpoint(a.shipped)
+    model, cfg = load_model(ckpt)
+    device = "cuda" if torch.cuda.is_available() else "cpu"
+    model.to(device)
+    check_writable(a.out, "--out folder")
+    n = predict_path(model, a.path, a.out, a.height or cfg.data.height, a.width or cfg.data.width, device)
     print(f"wrote {n} depth maps to {a.out}")
     return 0
 

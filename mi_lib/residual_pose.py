@@ -98,6 +98,17 @@ class ResidualPoseNet(nn.Module):
             PoseDecoder(self.encoder.num_ch_enc, 1, 1, zero_init=zero_init_residual, **head)
             for _ in range(num_residual))
 
+    @classmethod
+    def from_config(cls, cfg, pretrained: bool | None = None) -> "ResidualPoseNet":
+        """The pose network of a :class:`mi_lib.config.ModelConfig`: its ``num_layers``, ``num_residual``,
+        ``residual_zero_init``, ``recipe.pose_encoder`` and ``diagnostics`` (pose width, initial head's zero init,
+        output factors). ``pretrained``: ImageNet init of the ResNet pose encoder (``None``: ``cfg.pretrained``)."""
+        d = cfg.diagnostics
+        return cls(num_layers=cfg.num_layers, width=d.pose_width or cfg.width, num_residual=cfg.num_residual,
+                   pretrained=cfg.pretrained if pretrained is None else bool(pretrained),
+                   zero_init_residual=cfg.residual_zero_init, encoder=cfg.recipe.pose_encoder,
+                   zero_init_initial=d.pose_zero_init, rot_scale=d.pose_rot_scale, trans_scale=d.pose_trans_scale)
+
     @property
     def num_residual(self) -> int:
         return len(self.residual_decoders)

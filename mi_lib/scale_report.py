@@ -24,6 +24,7 @@ import torch
 import torch.nn.functional as F
 from tqdm.auto import tqdm
 
+from .cli import user_errors
 from .metrics import average_errors, evaluate_depth
 
 __all__ = ["spearman", "scale_vs_room", "head_health", "format_scale_report", "main"]
@@ -58,7 +59,7 @@ def scale_vs_room(model, dataset, min_depth: float = 0.1, max_depth: float = 20.
         samples = [dataset[i] for i in idx[start:start + batch_size]]
         img = torch.stack([s[("color", 0, 0)] for s in samples])  # (b, 3, H, W)
         out = model.depth_forward(img)
-        depth = out[("depth", 0)]  # (b, 1, H, W) metres
+        depth = out[("depth", 0, 0)]  # (b, 1, H, W) metres
         if "scale" in out:
             S.extend(out["scale"][:, 0].tolist())
         for s, p in zip(samples, depth):
@@ -146,6 +147,7 @@ def format_scale_report(rep: dict, health: dict | None = None, name: str = "mode
     return "\n".join(lines)
 
 
+@user_errors
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m mi_lib.scale_report", description=__doc__.split("\n\n")[0])
     p.add_argument("--checkpoint", required=True)
@@ -157,11 +159,7 @@ def main(argv=None) -> int:
     from .config import unaugmented
     from .data.loader import make_dataset
     from .evaluate import protocol_for
-    try:
-        model, cfg = load_model(a.checkpoint)
-    except (FileNotFoundError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    model, cfg = load_model(a.checkpoint)
     cfg = unaugmented(cfg)
     ds = make_dataset(cfg, a.split, depth=True)
     proto = protocol_for(cfg.data.name)

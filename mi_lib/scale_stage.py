@@ -7,14 +7,15 @@ not metric nothing ties the depth to metres, and the global scale S of depth fac
 signal: in the shipped ``full`` and ``df`` models S is one constant for every image (``mi_lib.scale_report``). The
 stage gives the loss a metric anchor and trains only S:
 
-* the **GT relative poses** replace the pose network (``model.oracle_pose``): the translation is in metres, so only
-  the right S makes the warp line up (in a real set-up the anchor would be a VIO or IMU pose, or a known speed);
+* the **GT relative poses** replace the pose network (``model.diagnostics.oracle_pose``: :func:`train_scale` passes
+  them to the model's forward): the translation is in metres, so only the right S makes the warp line up (in a real
+  set-up the anchor would be a VIO or IMU pose, or a known speed);
 * the depth network's **shape** (encoder + decoder) is the trained model's, frozen (BatchNorm statistics too), and
-  the relative depth is divided by its geometric mean (``model.rel_normalize``), so S is the image's geometric-mean
-  depth and the decoder cannot hold the scale;
+  the relative depth is divided by its geometric mean (``model.recipe.rel_normalize``), so S is the image's
+  geometric-mean depth and the decoder cannot hold the scale;
 * a **fresh scale network** with the recipe's scale switches: LeakyReLU in the FC stack (no unit can die,
-  ``scale_fc_act``), a log head S = exp(z) (no softmax over integer bins to saturate, ``scale_head``), no dropout;
-  Adam, a 10x decay for the last quarter of the steps.
+  ``recipe.scale_fc_act``), a log head S = exp(z) (no softmax over integer bins to saturate, ``scale_head``), no
+  dropout; Adam, a 10x decay for the last quarter of the steps.
 
 Per-image median scaling makes the evaluation blind to S (mi_lib.evaluate: the metrics of the model after the stage
 equal those before, up to the normalisation); ``mi_lib.scale_report`` and one dataset-level scale show what changed.
@@ -35,11 +36,13 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
+from .cli import user_errors
 from .config import Config, apply_overrides
 
 __all__ = ["STAGE_SWITCHES", "stage_config", "scale_model", "train_scale", "main"]
 
-#: the stage's model switches (module docstring); the saved model keeps all but ``oracle_pose``
+#: the stage's model switches (module docstring; the flat spellings of :data:`mi_lib.config.LEGACY_KEYS`); the saved
+#: model keeps all but ``oracle_pose``
 STAGE_SWITCHES = {"model.oracle_pose": True, "model.rel_normalize": True, "model.scale_head": "log",
                   "model.scale_fc_act": "leaky", "model.scale_dropout": 0.0}
 
@@ -78,18 +81,20 @@ def _lr(step: int, steps: int, lr: float, decay_at: float | None) -> float:
 def train_scale(model, cfg: Config, steps: int, lr: float = 1e-3, decay_at: float | None = 0.75, log_every: int = 50,
                 callback=None, progress: bool = True, desc: str = "scale stage", train_set=None,
                 seed: int | None = None) -> list[dict]:
-    """Train ``model.scale_net`` alone for ``steps`` Adam steps on ``cfg``'s training split (the GT poses of
-    ``cfg.model.oracle_pose``), 10x lower lr from ``decay_at * steps`` (None: constant). Every ``log_every`` steps
-    (and at the end) ``callback(step, model)`` is called (model in eval mode) and a row {"step", "loss",
-    "photometric", "lr"} (the mean over the steps since the last row) is appended to the returned log.
+    """Train ``model.scale_net`` alone for ``steps`` Adam steps on ``cfg``'s training split (the GT poses with
+    ``model.diagnostics.oracle_pose``, :func:`mi_lib.train_step.oracle_poses`), 10x lower lr from ``decay_at * steps``
+    (None: constant). Every ``log_every`` steps (and at the end) ``callback(step, model)`` is called (model in eval
+    mode) and a row {"step", "loss", "photometric", "lr"} (the mean over the steps since the last row) is appended to
+    the returned log.
     ``train_set``: the training dataset if already built (default: ``make_dataset(cfg, "train")``). ``seed``: the
     batch order's seed (default ``cfg.train.seed``, which also draws the synthetic rooms)."""
     from . import losses
     from .data.loader import EpochSampler, make_dataset, make_loader
+    from .train_step import oracle_poses
     opt = torch.optim.Adam(model.scale_net.parameters(), lr=lr)
     train_set = make_dataset(cfg, "train") if train_set is None else train_set
     weights = dict(frame_ids=cfg.model.frame_ids, scales=cfg.model.scales, tau=cfg.train.tau, gamma=0.0,
-                   alpha=cfg.train.alpha, v1_multiscale=cfg.model.v1_multiscale)
+                   alpha=cfg.train.alpha, v1_multiscale=cfg.model.recipe.v1_multiscale)
     log, acc, step, epoch = [], [], 0, 0
     seed = cfg.train.seed if seed is None else int(seed)
     bar = tqdm(total=steps, desc=desc, disable=not progress)
@@ -101,7 +106,8 @@ def train_scale(model, cfg: Config, steps: int, lr: float = 1e-3, decay_at: floa
             model.depth_encoder.eval(), model.depth_decoder.eval()  # frozen: BN statistics stay the trained ones
             for g in opt.param_groups:
                 g["lr"] = _lr(step, steps, lr, decay_at)
-            terms = losses.total(batch, model(batch, compute_source_depth=False), **weights)
+            outputs = model(batch, compute_source_depth=False, poses=oracle_poses(batch, cfg))
+            terms = losses.total(batch, outputs, **weights)
             opt.zero_grad(set_to_none=True)
             terms["loss"].backward()
             opt.step()
@@ -128,8 +134,8 @@ def _save_run(out: Path, model, cfg: Config, log: list[dict], command: str) -> P
     import yaml
     from .checkpoint import save_checkpoint
     from .config import config_to_dict
-    from .logging import MetricsLog
-    saved = apply_overrides(copy.deepcopy(cfg), {"model.oracle_pose": False})
+    from .training_log import MetricsLog
+    saved = apply_overrides(copy.deepcopy(cfg), {"model.diagnostics.oracle_pose": False})
     out.mkdir(parents=True, exist_ok=True)
     save_checkpoint(out / "last.pt", model, saved, step=log[-1]["step"] if log else 0)
     ml = MetricsLog(out / "log.csv", upto_step=0)  # a new log
@@ -140,6 +146,7 @@ def _save_run(out: Path, model, cfg: Config, log: list[dict], command: str) -> P
     return out / "last.pt"
 
 
+@user_errors
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m mi_lib.scale_stage", description=__doc__.split("\n\n")[0])
     src = ap.add_mutually_exclusive_group()
@@ -156,23 +163,19 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     from .checkpoint import export_checkpoint, load_model, load_pretrained
     from .train import seed_everything
-    try:
-        if a.steps < 1 or not a.lr > 0 or any(v is not None and v < 1 for v in (a.rooms, a.frames)):
-            raise ValueError(f"--steps, --lr, --rooms and --frames must be positive; got {a.steps}, {a.lr}, "
-                             f"{a.rooms}, {a.frames}")
-        trained, cfg = load_model(a.checkpoint) if a.checkpoint else (a.shipped, load_pretrained(a.shipped)[1])
-        cfg = stage_config(cfg, rooms=a.rooms, frames=a.frames)
-        seed_everything(a.seed)
-        model = scale_model(cfg, trained)
-        log = train_scale(model, cfg, a.steps, lr=a.lr, seed=a.seed)
-        command = "python -m mi_lib.scale_stage " + " ".join(shlex.quote(x) for x in (argv or sys.argv[1:]))
-        last = _save_run(Path(a.out), model, cfg, log, command)
-        print(f"scale stage: {a.steps} steps, final photometric {log[-1]['photometric']:.4f}; wrote {last}")
-        if a.export:
-            print(f"exported {export_checkpoint(last, a.export, command)}")
-    except (ValueError, FileNotFoundError, OSError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    if a.steps < 1 or not a.lr > 0 or any(v is not None and v < 1 for v in (a.rooms, a.frames)):
+        raise ValueError(f"--steps, --lr, --rooms and --frames must be positive; got {a.steps}, {a.lr}, "
+                         f"{a.rooms}, {a.frames}")
+    trained, cfg = load_model(a.checkpoint) if a.checkpoint else (a.shipped, load_pretrained(a.shipped)[1])
+    cfg = stage_config(cfg, rooms=a.rooms, frames=a.frames)
+    seed_everything(a.seed)
+    model = scale_model(cfg, trained)
+    log = train_scale(model, cfg, a.steps, lr=a.lr, seed=a.seed)
+    command = "python -m mi_lib.scale_stage " + " ".join(shlex.quote(x) for x in (argv or sys.argv[1:]))
+    last = _save_run(Path(a.out), model, cfg, log, command)
+    print(f"scale stage: {a.steps} steps, final photometric {log[-1]['photometric']:.4f}; wrote {last}")
+    if a.export:
+        print(f"exported {export_checkpoint(last, a.export, command)}")
     return 0
 
 

@@ -29,16 +29,16 @@ import torch.distributed as dist
 import yaml
 from tqdm.auto import tqdm
 
-from .checkpoint import (CheckpointError, NonFiniteWeights, build_model, load_checkpoint, load_pose_state,
-                         load_state_strict, set_rng_state)
+from .checkpoint import build_model, load_checkpoint, load_pose_state, load_state_strict, set_rng_state
+from .cli import user_errors
 from .config import Config, check_config, resolve
 from .data.loader import EpochSampler, make_dataset, make_loader, to_device
 from .device import amp_context, amp_dtype, amp_scaler, dist_info, pick_device, run_device
-from .logging import MetricsLog
 from .run_files import check_resume_config, check_weights, clean_temp_files, last_good_text, save_good, write_config
 from .runlock import run_lock
 from .schedule import StepSchedule, lr_at, warmup_factor
 from .train_step import LOSS_TERMS, NonFiniteLoss, train_step
+from .training_log import MetricsLog
 from .validate import validate
 
 __all__ = ["train", "main", "train_step", "lr_at", "warmup_factor", "seed_everything", "pick_device", "amp_dtype",
@@ -68,18 +68,18 @@ def train(cfg: Config, resume: bool = True, progress: bool = True, callback=None
         if lock is not None:
             clean_temp_files(cfg.train.out_dir)
         tc = cfg.train
-        if tc.pose_stage_steps > 0 and not (tc.init_pose_from or tc.init_from):
+        if tc.recipe.pose_stage_steps > 0 and not (tc.init_pose_from or tc.init_from):
             return _two_stage(cfg, resume, progress, callback)
         return _run(cfg, resume, progress, callback)
 
 
 def pose_stage_config(cfg: Config) -> Config:
-    """Stage 1 of the two-stage recipe (``train.pose_stage_steps``): the same run, ``pose_stage_steps`` steps long,
+    """Stage 1 of the two-stage recipe (``train.recipe.pose_stage_steps``): the same run, that many steps long,
     in ``out_dir/stage1``. Its pose network starts stage 2, whose depth network starts fresh: that breaks the pose
     trap in which the pose and the depth settle on a consistent but wrong pair (mi_lib/checkpoints/README.md)."""
     tc = cfg.train
-    return replace(cfg, train=replace(tc, pose_stage_steps=0, max_steps=tc.pose_stage_steps,
-                                      out_dir=str(Path(tc.out_dir) / "stage1")))
+    return replace(cfg, train=replace(tc, recipe=replace(tc.recipe, pose_stage_steps=0),
+                                      max_steps=tc.recipe.pose_stage_steps, out_dir=str(Path(tc.out_dir) / "stage1")))
 
 
 def _two_stage(cfg: Config, resume: bool, progress: bool, callback) -> dict:
@@ -138,7 +138,8 @@ def _datasets(cfg: Config, out: Path):
 
 def _model_and_optimizer(cfg: Config, device, from_checkpoint: bool):
     """The model on ``device`` (initialised from ``train.init_from`` / ``init_pose_from`` when set) and its Adam, two
-    parameter groups: the depth side at ``train.lr``, the pose network at ``train.lr`` x ``train.pose_lr_mult``."""
+    parameter groups: the depth side at ``train.lr``, the pose network at ``train.lr`` x
+    ``train.diagnostics.pose_lr_mult``."""
     tc = cfg.train
     # a resumed or initialised model gets its weights from a checkpoint: no ImageNet file needed
     model = build_model(cfg, load_imagenet=False if (from_checkpoint or tc.init_from) else None).to(device)
@@ -149,7 +150,7 @@ def _model_and_optimizer(cfg: Config, device, from_checkpoint: bool):
     pose_params = list(model.pose_net.parameters())
     ids = {id(q) for q in pose_params}
     optimizer = torch.optim.Adam([{"params": [q for q in model.parameters() if id(q) not in ids], "lr": tc.lr},
-                                  {"params": pose_params, "lr": tc.lr * tc.pose_lr_mult}])
+                                  {"params": pose_params, "lr": tc.lr * tc.diagnostics.pose_lr_mult}])
     return model, optimizer
 
 
@@ -307,6 +308,7 @@ def _check_set_values(items) -> None:
             raise ValueError(f"--set {item}: the value is not valid YAML (quote it, or close its brackets)") from None
 
 
+@user_errors
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m mi_lib.train", description=__doc__.splitlines()[0])
     p.add_argument("--preset", default=None, help="named preset(s), comma-separated (e.g. full or rp,tiny)")
@@ -319,35 +321,31 @@ def main(argv=None) -> int:
     p.add_argument("--export", default=None, metavar="DIR",
                    help="after training, write a small model.pt (no optimiser) with log and config into DIR")
     a = p.parse_args(argv)
+    _check_set_values(a.set)
+    over = list(a.set)
+    if a.data:
+        over.append(f"data.name={a.data}")
+    if a.root:
+        over.append(f"data.root={a.root}")
+    if a.out:
+        over.append(f"train.out_dir={a.out}")
+    cfg = check_config(resolve(a.preset or ("full" if not a.config else None), a.config, over))
+    out_existed = os.path.exists(cfg.train.out_dir)
     try:
-        _check_set_values(a.set)
-        over = list(a.set)
-        if a.data:
-            over.append(f"data.name={a.data}")
-        if a.root:
-            over.append(f"data.root={a.root}")
-        if a.out:
-            over.append(f"train.out_dir={a.out}")
-        cfg = check_config(resolve(a.preset or ("full" if not a.config else None), a.config, over))
-        out_existed = os.path.exists(cfg.train.out_dir)
-        try:
-            summary = train(cfg, resume=not a.no_resume)
-        except KeyboardInterrupt as e:  # Ctrl-C before the training loop (the loop itself saves and returns)
-            if not out_existed:
-                with contextlib.suppress(OSError):
-                    os.rmdir(cfg.train.out_dir)  # only if still empty: the run lock made it
-            print(f"interrupted{': ' + str(e) if str(e) else ''}; re-run the same command to start again",
-                  file=sys.stderr)
-            return 130
-        if a.export and summary.get("pose_stage"):
-            print("the pose stage stopped early: nothing exported; re-run the command to continue", file=sys.stderr)
-        elif a.export and summary["stopped"] != "interrupted":
-            from .checkpoint import export_checkpoint
-            cmd = "python -m mi_lib.train " + " ".join(sys.argv[1:] if argv is None else argv)
-            print(f"exported {export_checkpoint(summary['checkpoint'], a.export, cmd)}")
-    except (ValueError, OSError, CheckpointError, NonFiniteLoss, NonFiniteWeights) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        summary = train(cfg, resume=not a.no_resume)
+    except KeyboardInterrupt as e:  # Ctrl-C before the training loop (the loop itself saves and returns)
+        if not out_existed:
+            with contextlib.suppress(OSError):
+                os.rmdir(cfg.train.out_dir)  # only if still empty: the run lock made it
+        print(f"interrupted{': ' + str(e) if str(e) else ''}; re-run the same command to start again",
+              file=sys.stderr)
+        return 130
+    if a.export and summary.get("pose_stage"):
+        print("the pose stage stopped early: nothing exported; re-run the command to continue", file=sys.stderr)
+    elif a.export and summary["stopped"] != "interrupted":
+        from .checkpoint import export_checkpoint
+        cmd = "python -m mi_lib.train " + " ".join(sys.argv[1:] if argv is None else argv)
+        print(f"exported {export_checkpoint(summary['checkpoint'], a.export, cmd)}")
     if int(os.environ.get("RANK", "0")) == 0:
         print(f"{summary['stopped']}: step {summary['step']}, epoch {summary['epoch']}, "
               f"{summary['seconds']:.0f} s, checkpoint {summary['checkpoint']}")

@@ -10,8 +10,9 @@ import torch
 from . import losses
 from .config import Config
 from .device import amp_context, amp_scaler
+from .model import gt_poses
 
-__all__ = ["train_step", "loss_weights", "LOSS_TERMS", "NonFiniteLoss"]
+__all__ = ["train_step", "loss_weights", "oracle_poses", "LOSS_TERMS", "NonFiniteLoss"]
 
 LOSS_TERMS = ("loss", "photometric", "smoothness", "consistency", "automask_frac")
 _CHECKED = ("loss", "photometric", "smoothness", "consistency")  # automask_frac is a fraction, not a loss
@@ -23,11 +24,18 @@ class NonFiniteLoss(RuntimeError):
 
 def loss_weights(cfg: Config) -> dict:
     """The keyword arguments of :func:`mi_lib.losses.total` that ``cfg`` sets: frame ids, scales, the Eq. 7 weights
-    tau and gamma, the Eq. 3 alpha, min reprojection, auto-masking, ``model.v1_multiscale`` and the frame of Eq. 6."""
+    tau and gamma, the Eq. 3 alpha, min reprojection, auto-masking, ``model.recipe.v1_multiscale`` and the frame of
+    Eq. 6."""
     m, t = cfg.model, cfg.train
     return dict(frame_ids=m.frame_ids, scales=m.scales, tau=t.tau, gamma=t.gamma, alpha=t.alpha,
-                per_pixel_min=t.min_reprojection, automask=t.automask, v1_multiscale=m.v1_multiscale,
+                per_pixel_min=t.min_reprojection, automask=t.automask, v1_multiscale=m.recipe.v1_multiscale,
                 consistency_frame=t.consistency_frame)
+
+
+def oracle_poses(batch: dict, cfg: Config) -> dict | None:
+    """The poses the model is given instead of its pose network's: the batch's GT ones (:func:`mi_lib.model.gt_poses`)
+    when ``model.diagnostics.oracle_pose`` is on, else None (the pose network runs)."""
+    return gt_poses(batch, cfg.model.frame_ids) if cfg.model.diagnostics.oracle_pose else None
 
 
 def train_step(model, batch: dict, optimizer, cfg: Config, scaler=None, half=None) -> dict:
@@ -39,13 +47,14 @@ def train_step(model, batch: dict, optimizer, cfg: Config, scaler=None, half=Non
         batch: a collated batch on the model's device (the sample layout, every tensor with a leading batch dim B).
         optimizer: over the model's parameters, its learning rates already set for this step (``StepSchedule``).
         cfg: the run's config (the loss weights, :func:`loss_weights`; the source depth is computed only when the
-            consistency weight ``train.gamma`` is positive).
+            consistency weight ``train.gamma`` is positive; the GT poses replace the pose network's with
+            ``model.diagnostics.oracle_pose``, :func:`oracle_poses`).
         scaler: the loss scaler of ``half`` (default :func:`amp_scaler` of ``half``: inactive unless float16).
         half: the autocast dtype (:func:`amp_dtype`), or None for float32.
     Raises NonFiniteLoss naming the term, before any gradient or weight changes, when a loss term is NaN or inf.
     """
     with amp_context(next(model.parameters()).device, half):
-        outputs = model(batch, compute_source_depth=cfg.train.gamma > 0)
+        outputs = model(batch, compute_source_depth=cfg.train.gamma > 0, poses=oracle_poses(batch, cfg))
         terms = losses.total(batch, outputs, **loss_weights(cfg))
     for k in _CHECKED:
         if k in terms and not torch.isfinite(terms[k]):

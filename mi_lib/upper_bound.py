@@ -20,6 +20,7 @@ import torch
 from tqdm.auto import tqdm
 
 from .checkpoint import build_model
+from .cli import user_errors
 from .config import resolve, unaugmented
 from .data.loader import EpochSampler, make_dataset, make_loader
 from .evaluate import evaluate_depth_model, format_table, protocol_for, write_json
@@ -67,7 +68,7 @@ def train_supervised(cfg, steps: int, lr: float | None = None, progress: bool = 
         for batch in make_loader(data, sampler, tc.batch_size, tc.num_workers, epoch, tc.seed):
             model.train()
             gt = batch["depth_gt"]  # (B, 1, H, W) metres
-            pred = model.depth_forward(batch[("color_aug", 0, 0)])[("depth", 0)]  # (B, 1, H, W)
+            pred = model.depth_forward(batch[("color_aug", 0, 0)])[("depth", 0, 0)]  # (B, 1, H, W)
             valid = (gt > cfg.model.min_depth) & (gt < cfg.model.max_depth)
             loss = silog_loss(pred, gt, valid)
             opt.zero_grad(set_to_none=True)
@@ -119,6 +120,7 @@ def layout_prior(dataset, min_depth: float = 0.1, max_depth: float = 20.0, max_s
     return LayoutPrior((logsum / count.clamp_min(1)).exp())  # pixels never valid: relative depth 1
 
 
+@user_errors
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m mi_lib.upper_bound", description=__doc__.splitlines()[0])
     p.add_argument("--config", default="demo_synthetic")
@@ -129,20 +131,16 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="runs/upper_bound")
     p.add_argument("--eval-samples", type=int, default=0, help="test images (0: the whole split)")
     a = p.parse_args(argv)
-    try:
-        cfg = resolve(a.preset, a.config, a.set)
-        steps = a.steps or cfg.train.max_steps
-        if steps <= 0:
-            raise ValueError("give --steps (the config sets no train.max_steps)")
-        model = train_supervised(cfg, steps, a.lr)
-        cfg = unaugmented(cfg)  # evaluate on the frames as they are
-        test, proto = make_dataset(cfg, "test"), protocol_for(cfg.data.name)
-        res = evaluate_depth_model(model, test, proto, max_samples=a.eval_samples)
-        prior = layout_prior(make_dataset(cfg, "train", depth=True), proto.min_depth, proto.max_depth)
-        res_prior = evaluate_depth_model(prior, test, proto, max_samples=a.eval_samples)
-    except (ValueError, FileNotFoundError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    cfg = resolve(a.preset, a.config, a.set)
+    steps = a.steps or cfg.train.max_steps
+    if steps <= 0:
+        raise ValueError("give --steps (the config sets no train.max_steps)")
+    model = train_supervised(cfg, steps, a.lr)
+    cfg = unaugmented(cfg)  # evaluate on the frames as they are
+    test, proto = make_dataset(cfg, "test"), protocol_for(cfg.data.name)
+    res = evaluate_depth_model(model, test, proto, max_samples=a.eval_samples)
+    prior = layout_prior(make_dataset(cfg, "train", depth=True), proto.min_depth, proto.max_depth)
+    res_prior = evaluate_depth_model(prior, test, proto, max_samples=a.eval_samples)
     rows = {f"supervised {cfg.preset}": res["model"], "layout_prior": res_prior["model"],
             "constant_depth": res["constant_depth"]}
     write_json(rows, Path(a.out) / "metrics.json")

@@ -74,8 +74,10 @@ def test_seeds_cli_trains_each_seed_in_its_own_folder_and_scores_the_same_rooms(
     assert seen[0][2] == str(out / "monodepth2") and seen[4][2] == str(out / "seed1" / "monodepth2")
     saved = json.loads((out / "ablation_seeds.json").read_text())
     assert saved["seeds"] == ["0", "1"] and saved["eval_rooms"] == 2
+    assert list(saved["per_room"]) == ["monodepth2", "df", "rp", "full", "constant_depth"]
     for preset, per_seed in saved["per_room"].items():
-        assert len(per_seed) == 2 and all(set(d) == {"test-000", "test-001"} for d in per_seed)
+        assert len(per_seed) == (1 if preset == "constant_depth" else 2)
+        assert all(set(d) == {"test-000", "test-001"} for d in per_seed)
     # different seeds are different random networks, so their rows differ; the table shows both seeds
     assert saved["per_room"]["full"][0] != saved["per_room"]["full"][1]
     assert "vs monodepth2" in text and "over 2 rooms" in text
@@ -84,4 +86,4 @@ def test_seeds_cli_trains_each_seed_in_its_own_folder_and_scores_the_same_rooms(
 
 def test_seeds_cli_rejects_a_bad_token(capsys):
     assert ablation.main(["--seeds", "0,x"]) == 2
-    assert "--seeds takes non-negative integers" in capsys.readouterr().err
+    assert "--seeds takes non-negative integers, 'shipped'" in capsys.readouterr().err

@@ -123,7 +123,7 @@ def _scale_data(model, **kw):
     return {**f, "scale": out["scale"][:, 0].numpy(), "probs": out["scale_probs"].numpy(),
             "bins": model.scale_net.head.bins.numpy(), "d_max": 10.0, "gt_max": np.array([g.max() for g in gt]),
             "gt_median": np.array([np.median(g) for g in gt]),
-            "pred_median": out[("depth", 0)].flatten(1).median(1).values.numpy(), **kw}
+            "pred_median": out[("depth", 0, 0)].flatten(1).median(1).values.numpy(), **kw}
 
 
 def test_scale_figures(model):

@@ -121,7 +121,7 @@ def test_pose_sequences_use_the_configs_trajectory_parameters():
 
 
 def _write_log(path, rows):
-    from mi_lib.logging import MetricsLog
+    from mi_lib.training_log import MetricsLog
     log = MetricsLog(path)
     for r in rows:
         log.write(**r)
@@ -161,3 +161,18 @@ def test_versus_constant():
     assert "tie" in L.versus_constant(0.3001, 0.3, "m")
     assert "10 % better" in L.versus_constant(0.27, 0.3, "m")
     assert "worse" in L.versus_constant(0.4, 0.3, "m")
+
+
+def test_draw_intervals_marks_only_the_comparisons_wholly_below_zero():
+    panels = {"a": {"better": {"diff": -0.04, "lo": -0.07, "hi": -0.02},
+                    "tie": {"diff": 0.0, "lo": -0.01, "hi": 0.01}},
+              "b": {"worse": {"diff": 0.02, "lo": 0.01, "hi": 0.03}}}
+    fig = L.draw_intervals(panels)
+    ax_a, ax_b = fig.axes
+    assert [t.get_text() for t in ax_a.get_yticklabels()] == ["better", "tie"] and ax_b.get_title() == "b"
+    dots = [ln for ln in ax_a.lines if ln.get_marker() == "o"]
+    bars = [ln for ln in ax_a.lines if ln.get_marker() in ("None", "", None) and len(ln.get_xdata()) == 2
+            and ln.get_linestyle() == "-"]
+    assert [tuple(b.get_xdata()) for b in bars] == [(-0.07, -0.02), (-0.01, 0.01)]
+    assert [d.get_color() for d in dots] == ["C3", "0.3"]  # red only where the whole interval is below 0
+    plt.close(fig)

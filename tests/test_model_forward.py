@@ -37,7 +37,7 @@ class GTDepth(torch.nn.Module):
 
     def forward(self, images):
         depth = torch.stack([next(d for im, d in self.lookup if torch.equal(im, x)) for x in images])
-        return {**{("disp", s): 1.0 / depth for s in range(4)}, **{("depth", s): depth for s in range(4)}}
+        return {**{("disp", s): 1.0 / depth for s in range(4)}, **{("depth", 0, s): depth for s in range(4)}}
 
 
 def gt_model(batch, flag_log):
@@ -110,3 +110,20 @@ def test_without_source_depth(batch):
     full = build_model(resolve("full,tiny", None, {"data.height": H, "data.width": W,
                                                    "model.frame_ids": [0, -2, 2]})).eval()(batch)  # eval: BN statistics per image
     torch.testing.assert_close(out[("depth", 0, 0)], full[("depth", 0, 0)])  # the target's depth is unchanged
+
+
+def test_given_poses_replace_the_pose_network(batch):
+    """``forward(poses=gt_poses(batch))`` (what ``model.diagnostics.oracle_pose`` feeds): the pose network does not
+    run, and each source is warped with its own given pose, exactly as by the GT pose network above."""
+    from mi_lib.model import gt_poses
+    flags = []
+    model = gt_model(batch, flags)
+    given = model(batch, compute_source_depth=False, poses=gt_poses(batch, (0, -2, 2)))
+    assert flags == []  # the pose network was not called
+    by_net = model(batch, compute_source_depth=False)
+    for f in (-2, 2):
+        assert torch.equal(given[("T", f)], batch[("T_gt", f)]) and torch.equal(given[("T_init", f)], given[("T", f)])
+        for s in range(4):
+            torch.testing.assert_close(given[("color", f, s)], by_net[("color", f, s)], atol=0, rtol=0)
+    swapped = model(batch, compute_source_depth=False, poses={-2: batch[("T_gt", 2)], 2: batch[("T_gt", -2)]})
+    assert (swapped[("color", -2, 0)] - given[("color", -2, 0)]).abs().max() > 0.1

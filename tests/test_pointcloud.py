@@ -18,7 +18,7 @@ class WallModel(torch.nn.Module):
     """Depth 2 m everywhere; pose T_src_tgt of a camera that moved +STEP in x from target to source."""
 
     def depth_forward(self, x):
-        return {("depth", 0): torch.full((x.shape[0], 1, *x.shape[2:]), 2.0)}
+        return {("depth", 0, 0): torch.full((x.shape[0], 1, *x.shape[2:]), 2.0)}
 
     def pose_net(self, tgt, src, later, depth, K4, inv_K):
         T_w_src = torch.eye(4)[None]

@@ -91,15 +91,15 @@ def test_nyu_labeled_axis_order_and_split(nyu_root):
     assert mat.image(1).shape == (480, 640, 3) and np.array_equal(mat.image(1), images[1])
     assert np.array_equal(mat.depth(2), depths[2]) and mat.scenes()[1] == "kitchen_0001"
     assert nyu.read_split_indices(root / "splits.mat").tolist() == [1, 2]  # 1-based -> 0-based
-    ds = get_dataset("nyu", root=str(root), split="test", height=480, width=640)
+    ds = get_dataset("nyu", root=str(root), split="test", height=480, width=640, input_crop=nyu.FULL_FRAME)
     assert len(ds) == 2
     s = ds[1]  # labelled image 3 (index 2)
     assert s["depth_gt_full"].shape == (1, 480, 640)
     assert s["depth_gt_full"][0, 10, 20].item() == pytest.approx(3.0 + 0.02 + 0.001)  # metres, (H, W) order
     assert s[("color", 0, 0)][0, 5, 100].item() == pytest.approx(100 / 255, abs=1e-6)  # red varies along x
     assert np.allclose(s[("K", 0)][:3, :3].numpy(), nyu.RGB_K, atol=1e-3)
-    small = get_dataset("nyu", root=str(root), split="test", height=256, width=320)[0]
-    assert small["depth_gt"].shape == (1, 256, 320) and small["depth_gt_full"].shape == (1, 480, 640)
+    small = get_dataset("nyu", root=str(root), split="test", height=256, width=320)[0]  # default: training crop
+    assert small["depth_gt"].shape == (1, 256, 320) and small["depth_gt_full"].shape == (1, 448, 608)
 
 
 def test_nyu_raw_decoding():

@@ -105,7 +105,8 @@ def test_protocols():
     nyu = get_protocol("nyu")
     assert (nyu.min_depth, nyu.max_depth, nyu.crop, nyu.median_scaling) == (0.1, 10.0, (45, 471, 41, 601), True)
     assert get_protocol("nyu", crop="p2net").crop == (44, 471, 40, 601)
-    assert nyu.crop_at(240, 320) == (22, 236, 20, 300)
+    assert get_protocol("nyu", input_crop="none").crop_at(240, 320) == (22, 236, 20, 300)  # whole image in
+    assert nyu.input_crop == (16, 464, 16, 624) and nyu.crop_at(448, 608) == (29, 448, 25, 585)  # training crop in
     assert get_protocol("7scenes").test_every == 30 and get_protocol("euroc").crop is None
     with pytest.raises(ValueError, match="unknown dataset"):
         get_protocol("kitti")

@@ -194,7 +194,7 @@ def test_no_lock_remains_after_a_run_or_an_error(tmp_path, monkeypatch):
 
 
 def test_no_resume_starts_a_new_log(tmp_path):
-    from mi_lib.logging import read_log
+    from mi_lib.training_log import read_log
     train(_run_cfg(tmp_path, **{"train.max_steps": 3}), progress=False)
     train(_run_cfg(tmp_path, **{"train.max_steps": 2}), resume=False, progress=False)
     assert [r["step"] for r in read_log(tmp_path / "run" / "log.csv")] == [1, 2]
@@ -203,7 +203,7 @@ def test_no_resume_starts_a_new_log(tmp_path):
 def test_resume_from_an_older_checkpoint_logs_each_step_once(tmp_path):
     """SIGKILL after step 4 was logged but before last.pt was saved: the resume replays 3 and 4, logged once."""
     import shutil
-    from mi_lib.logging import read_log
+    from mi_lib.training_log import read_log
     run = tmp_path / "run"
     train(_run_cfg(tmp_path, **{"train.max_steps": 2}), progress=False)
     shutil.copy(run / "last.pt", tmp_path / "step2.pt")
@@ -214,7 +214,7 @@ def test_resume_from_an_older_checkpoint_logs_each_step_once(tmp_path):
 
 
 def test_first_logged_row_after_a_resume_averages_only_the_steps_run(tmp_path):
-    from mi_lib.logging import read_log
+    from mi_lib.training_log import read_log
     train(_run_cfg(tmp_path, "a", **{"train.max_steps": 4}), progress=False)  # log_every=1: each step's loss
     one = {r["step"]: r["loss"] for r in read_log(tmp_path / "a" / "log.csv")}
     train(_run_cfg(tmp_path, "b", **{"train.max_steps": 3, "train.log_every": 2}), progress=False)

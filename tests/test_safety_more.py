@@ -113,8 +113,8 @@ def test_a_diverging_optimiser_step_is_named_at_the_step_it_happens(tmp_path, mo
     assert load_checkpoint(tmp_path / "run" / "last.pt")["step"] == 2
 
 
-@pytest.mark.parametrize("key", ["train.lr", "train.lr_decay", "train.pose_lr_mult", "train.tau",
-                                 "train.max_minutes", "model.max_depth", "model.pose_rot_scale"])
+@pytest.mark.parametrize("key", ["train.lr", "train.lr_decay", "train.diagnostics.pose_lr_mult", "train.tau",
+                                 "train.max_minutes", "model.max_depth", "model.diagnostics.pose_rot_scale"])
 @pytest.mark.parametrize("value", [float("inf"), float("nan")])
 def test_non_finite_numbers_are_config_errors(tmp_path, key, value):
     with pytest.raises(ValueError, match=rf"config {key} = {value!r}"):

@@ -83,16 +83,16 @@ def test_rel_normalize_makes_S_the_geometric_mean_depth():
     with torch.no_grad():
         out = m.depth_forward(imgs)
         for s in m.scales:
-            gm = out[("depth", s)].log().mean(dim=(1, 2, 3)).exp()
+            gm = out[("depth", 0, s)].log().mean(dim=(1, 2, 3)).exp()
             assert torch.allclose(gm, out["scale"][:, 0], rtol=1e-4)
         dec = m.depth_decoder.conv(("dispconv", 0)).conv
         dec.bias += 3.0  # a decoder that tries to move every depth: the scale stays S
         out2 = m.depth_forward(imgs)
-        assert torch.allclose(out2[("depth", 0)].log().mean(dim=(1, 2, 3)).exp(), out2["scale"][:, 0], rtol=1e-4)
+        assert torch.allclose(out2[("depth", 0, 0)].log().mean(dim=(1, 2, 3)).exp(), out2["scale"][:, 0], rtol=1e-4)
     plain = _model(rel_normalize=False).eval()
     with torch.no_grad():
         o = plain.depth_forward(imgs)
-        ratio = o[("depth", 0)].log().mean(dim=(1, 2, 3)).exp() / o["scale"][:, 0]
+        ratio = o[("depth", 0, 0)].log().mean(dim=(1, 2, 3)).exp() / o["scale"][:, 0]
     assert float(ratio.max()) < 0.5  # r in [rel_min, 1]: the decoder, not S, sets the level
 
 
@@ -100,7 +100,7 @@ def test_rel_normalize_init_depth_starts_S_there():
     m = _model(rel_normalize=True, init_depth=2.5, scale_dropout=0.0).eval()
     with torch.no_grad():
         out = m.depth_forward(_images(2))
-    gm = out[("depth", 0)].log().mean(dim=(1, 2, 3)).exp()
+    gm = out[("depth", 0, 0)].log().mean(dim=(1, 2, 3)).exp()
     assert torch.allclose(gm, torch.full_like(gm, 2.5), rtol=0.15)
 
 
@@ -123,7 +123,7 @@ def test_scale_vs_room_on_a_known_dataset():
         def depth_forward(self, img):
             S = img[:, :1, 0, 0] if self.follow else torch.full((img.shape[0], 1), 3.0)  # (b, 1)
             shape = torch.linspace(0.8, 1.2, 8).view(1, 1, 1, 8).expand(img.shape[0], 1, 8, 8)
-            return {"scale": S, ("depth", 0): S.view(-1, 1, 1, 1) * shape}
+            return {"scale": S, ("depth", 0, 0): S.view(-1, 1, 1, 1) * shape}
 
     r = scale_vs_room(Oracle(True), ds, progress=False)
     assert r["spearman"] == pytest.approx(1.0) and r["span"] == pytest.approx(6.0, rel=0.05)

@@ -61,7 +61,7 @@ def test_train_scale_moves_only_the_scale_net_and_S_is_the_geometric_mean(shippe
     x = torch.rand(2, 3, cfg.data.height, cfg.data.width)
     with torch.no_grad():
         out = m.eval().depth_forward(x)
-    gm = out[("depth", 0)].log().mean(dim=(1, 2, 3)).exp()
+    gm = out[("depth", 0, 0)].log().mean(dim=(1, 2, 3)).exp()
     assert torch.allclose(gm, out["scale"][:, 0], rtol=1e-4)  # rel_normalize: S is the geometric-mean depth
 
 

@@ -5,7 +5,7 @@ import torch
 from mi_lib.ablation import ABLATION_ROWS
 from mi_lib.checkpoint import load_pretrained, shipped_checkpoint
 from mi_lib.config import resolve
-from mi_lib.logging import read_log
+from mi_lib.training_log import read_log
 
 SPEARMAN_MIN = 0.7  # full_metric measured +0.82 on all 152 test images, +0.81 on every second one (README)
 

@@ -10,7 +10,7 @@ import yaml
 
 from mi_lib.checkpoint import load_checkpoint, load_model
 from mi_lib.config import resolve
-from mi_lib.logging import read_log
+from mi_lib.training_log import read_log
 from mi_lib.schedule import epoch_lr as _lr_at
 from mi_lib.train import main, train, warmup_factor
 

@@ -10,7 +10,7 @@ import mi_lib.losses as L
 from mi_lib.bench import fake_batch
 from mi_lib.checkpoint import build_model
 from mi_lib.config import resolve
-from mi_lib.logging import read_log
+from mi_lib.training_log import read_log
 from mi_lib.schedule import StepSchedule, epoch_lr, lr_at
 from mi_lib.train import NonFiniteLoss, train, train_step
 

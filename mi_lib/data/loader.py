@@ -11,34 +11,41 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
-__all__ = ["make_dataset", "EpochSampler", "SeededView", "make_loader", "to_device"]
+__all__ = ["make_dataset", "dataset_kwargs", "EpochSampler", "SeededView", "make_loader", "to_device"]
 
 
-def make_dataset(cfg, split: str, depth: bool | None = None):
-    """The dataset named by ``cfg.data.name`` for ``split`` (train | val | test), in the common sample layout.
+def make_dataset(cfg, split: str, depth: bool | None = None, protocol=None):
+    """The dataset named by ``cfg.data.name`` for ``split`` (train | val | test), in the common sample layout: the
+    config turned into :func:`mi_lib.data.registry.get_dataset`'s keywords (the one dataset factory).
 
     ``depth``: read the GT depth files ("depth_gt"). Default: only for val / test, because self-supervised training
     never uses them (a missing or wrongly encoded depth PNG then cannot stop a training run); pass ``depth=True`` to
     score or supervise on the training frames (``evaluate --split train``, ``upper_bound``). The synthetic world
-    renders its depth in memory and always has it.
+    renders its depth in memory and always has it. ``protocol``: the evaluation protocol
+    (:func:`mi_lib.data.registry.get_protocol`) whose ``input_crop`` region the dataset must feed (NYUv2's test
+    images); None keeps the dataset's default, which is the default protocol's.
     """
-    d, m = cfg.data, cfg.model
-    train = split == "train"
-    if d.name == "synthetic":
-        from .synthetic import SyntheticDataset
-        n = d.num_scenes if train else d.val_scenes
-        frames = d.frames_per_scene if train or not d.val_frames_per_scene else d.val_frames_per_scene
-        return SyntheticDataset(split=split, num_scenes=n, frames_per_scene=frames, height=d.height,
-                                width=d.width, mode=d.mode, frame_ids=tuple(m.frame_ids), num_scales=len(m.scales),
-                                color_aug=d.color_aug and train, flip=d.flip and train, seed=cfg.train.seed,
-                                cache=d.cache, **d.extra)
     from .registry import get_dataset
-    extra = dict(d.extra)
-    if d.name != "folder":  # a video / image folder has no depth to read
-        extra.setdefault("load_depth", not train if depth is None else bool(depth))
-    return get_dataset(d.name, root=d.root or None, split=split, height=d.height, width=d.width,
-                       frame_ids=tuple(m.frame_ids), num_scales=len(m.scales), color_aug=d.color_aug and train,
-                       flip=d.flip and train, **extra)
+    return get_dataset(cfg.data.name, root=cfg.data.root or None, split=split, height=cfg.data.height,
+                       width=cfg.data.width, frame_ids=tuple(cfg.model.frame_ids),
+                       **dataset_kwargs(cfg, split, depth, protocol))
+
+
+def dataset_kwargs(cfg, split: str, depth: bool | None = None, protocol=None) -> dict:
+    """The class keywords :func:`make_dataset` derives from ``cfg`` for ``split``: pyramid levels, augmentation on
+    the training split only, the synthetic world's size / trajectory / seed, GT-depth reading, the protocol's input
+    region; ``cfg.data.extra`` last, so it overrides any of them."""
+    d, train = cfg.data, split == "train"
+    kw = {"num_scales": len(cfg.model.scales), "color_aug": d.color_aug and train, "flip": d.flip and train}
+    if d.name == "synthetic":
+        kw.update(num_scenes=d.num_scenes if train else d.val_scenes, mode=d.mode, seed=cfg.train.seed, cache=d.cache,
+                  frames_per_scene=d.frames_per_scene if train or not d.val_frames_per_scene
+                  else d.val_frames_per_scene)
+    elif d.name != "folder":  # a video / image folder has no depth to read
+        kw["load_depth"] = not train if depth is None else bool(depth)
+    if protocol is not None and protocol.input_crop is not None:
+        kw["input_crop"] = protocol.input_crop
+    return {**kw, **d.extra}
 
 
 class EpochSampler(Sampler):

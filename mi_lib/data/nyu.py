@@ -13,6 +13,14 @@ the dataset. Validation: the training sequences listed in ``root/val_scenes.txt`
 for the full raw set, as the paper holds out; chosen by prepare_nyu.py), which training then leaves out. Test: the
 654 labelled images of ``nyu_depth_v2_labeled.mat`` (HDF5 / MATLAB v7.3; h5py gives images (N, 3, W, H) uint8 and
 depths (N, W, H) metres) at ``testNdxs`` (1-based) of ``splits.mat`` (MATLAB v5).
+
+Test-time input (``NYUDataset(split="test", input_crop=...)``, chosen by the evaluation protocol,
+:func:`mi_lib.data.registry.get_protocol`): the labelled images are already undistorted (with the white border that
+undistortion leaves), so the region (y0, y1, x0, x1) of the 640x480 frame given as ``input_crop`` is cut from the
+image *and* the GT before the network, and K's principal point shifts by (-x0, -y0). :data:`EDGE_REGION` (the
+default) is exactly the training crop, so the focal lengths at the network match training; :data:`FULL_FRAME` is the
+uncropped image (5-7 % shorter focal lengths at the network than training at 320x256); P2Net's protocol feeds
+:data:`P2NET_CROP`.
 """
 from __future__ import annotations
 
@@ -25,8 +33,9 @@ import numpy as np
 from .io import read_matrix_txt, read_netpbm, read_rgb, require_dir, require_file
 from .sequence import Sequence, SequenceDataset
 
-__all__ = ["RGB_K", "RGB_DIST", "EDGE_CROP", "BIAN_CROP", "P2NET_CROP", "raw_depth_to_metres", "read_raw_depth",
-           "parse_frame_name", "list_scene_frames", "undistort_rgb", "scene_base", "LabeledMat", "read_split_indices",
+__all__ = ["RGB_K", "RGB_DIST", "EDGE_CROP", "EDGE_REGION", "FULL_FRAME", "BIAN_CROP", "P2NET_CROP",
+           "raw_depth_to_metres", "read_raw_depth", "parse_frame_name", "list_scene_frames", "undistort_rgb",
+           "check_region", "crop_region", "crop_intrinsics", "scene_base", "LabeledMat", "read_split_indices",
            "TRAIN_LIST", "VAL_LIST", "read_list", "prepared_scenes", "held_out_scenes", "NYUDataset"]
 
 RGB_K = np.array([[5.1885790117450188e+02, 0, 3.2558244941119034e+02],
@@ -35,8 +44,11 @@ RGB_K = np.array([[5.1885790117450188e+02, 0, 3.2558244941119034e+02],
 RGB_DIST = np.array([2.0796615318809061e-01, -5.8613825163911781e-01, 7.2231363135888329e-04,
                      1.0479627195765181e-03, 4.9856986684705107e-01], dtype=np.float64)
 EDGE_CROP = 16  # px removed on every side after undistortion (the white NYU border), as Monodepth2-NYU code does
-BIAN_CROP = (45, 471, 41, 601)  # (y0, y1, x0, x1) at 640x480, Bian et al. 2020 (the paper follows it)
-P2NET_CROP = (44, 471, 40, 601)
+#: Regions and crops are (y0, y1, x0, x1): rows y0:y1 and columns x0:x1 of the 640x480 frame.
+FULL_FRAME = (0, 480, 0, 640)
+EDGE_REGION = (EDGE_CROP, 480 - EDGE_CROP, EDGE_CROP, 640 - EDGE_CROP)  # what training keeps: 608x448
+BIAN_CROP = (45, 471, 41, 601)  # evaluation crop of Bian et al. 2020 / sc_depth_pl (the paper follows it)
+P2NET_CROP = (44, 471, 40, 601)  # P2Net's (Indoor-SfMLearner's) test crop: of the input image and of the GT
 RAW_INVALID = 2047
 TRAIN_LIST = "train_scenes.txt"  # root/<list>: one prepared sequence (root/train/<name>) per line
 VAL_LIST = "val_scenes.txt"
@@ -121,12 +133,35 @@ def undistort_rgb(img: np.ndarray, K: np.ndarray = RGB_K, dist: np.ndarray = RGB
     """Undistort (H, W, 3) uint8 with OpenCV (new camera matrix = K), then crop ``crop`` px per side.
     Returns (image (H - 2c, W - 2c, 3), K (3, 3) with cx, cy shifted by -c)."""
     out = cv2.undistort(img, K, dist, None, K)
+    h, w = out.shape[:2]
+    region = (crop, h - crop, crop, w - crop)
+    return np.ascontiguousarray(crop_region(out, region)), crop_intrinsics(K, region)
+
+
+def check_region(region, hw=(480, 640)) -> tuple:
+    """``region`` (y0, y1, x0, x1) as a tuple of ints inside an ``hw`` (H, W) image with y0 < y1, x0 < x1;
+    ValueError otherwise."""
+    try:
+        y0, y1, x0, x1 = (int(v) for v in region)
+    except (TypeError, ValueError):
+        raise ValueError(f"a region is (y0, y1, x0, x1) in pixels, got {region!r}") from None
+    if not (0 <= y0 < y1 <= hw[0] and 0 <= x0 < x1 <= hw[1]):
+        raise ValueError(f"region {region!r} (y0, y1, x0, x1) is empty or leaves the {hw[1]}x{hw[0]} image")
+    return y0, y1, x0, x1
+
+
+def crop_region(img: np.ndarray, region) -> np.ndarray:
+    """Rows y0:y1 and columns x0:x1 of an (H, W, ...) array (a view)."""
+    y0, y1, x0, x1 = region
+    return img[y0:y1, x0:x1]
+
+
+def crop_intrinsics(K: np.ndarray, region) -> np.ndarray:
+    """K (3, 3) of the full image -> K of its crop ``region`` (y0, y1, x0, x1): cx - x0, cy - y0 (float64 copy)."""
     K2 = np.asarray(K, dtype=np.float64).copy()
-    if crop:
-        out = out[crop:-crop, crop:-crop]
-        K2[0, 2] -= crop
-        K2[1, 2] -= crop
-    return np.ascontiguousarray(out), K2
+    K2[0, 2] -= region[2]
+    K2[1, 2] -= region[0]
+    return K2
 
 
 def scene_base(name: str) -> str:
@@ -218,13 +253,20 @@ class NYUDataset(SequenceDataset):
     held-out ones of ``root/val_scenes.txt``, triplets of consecutive (already 10x subsampled) frames, no depth, no
     poses. split "val": the held-out scenes of ``root/val_scenes.txt`` in the same layout (raw frames have no
     registered depth, so no ``depth_gt``). split "test": the 654 labelled images (``root/nyu_depth_v2_labeled.mat``
-    + ``root/splits.mat``), frame_ids (0,), ``depth_gt`` and ``depth_gt_full`` (1, 480, 640) metres,
-    K = :data:`RGB_K`. Other args: :class:`mi_lib.data.sequence.SequenceDataset`.
+    + ``root/splits.mat``), frame_ids (0,); image and GT cut to ``input_crop`` (y0, y1, x0, x1) of the 640x480
+    frame before resizing to ``height`` x ``width``: ``depth_gt_full`` (1, y1 - y0, x1 - x0) metres, pixel (r, c)
+    = labelled depth (y0 + r, x0 + c); K = :data:`RGB_K` with the principal point shifted by (-x0, -y0).
+    ``input_crop``: :data:`EDGE_REGION` (default: the training crop), :data:`FULL_FRAME` (the whole labelled image,
+    as SC-Depth feeds it) or :data:`P2NET_CROP` (P2Net); the evaluation protocol must name the same region
+    (:func:`mi_lib.data.registry.get_protocol`). Ignored by "train" / "val", whose prepared frames are cropped
+    already. Other args: :class:`mi_lib.data.sequence.SequenceDataset`.
     """
 
-    def __init__(self, root, split: str = "train", height: int = 256, width: int = 320, frame_ids=None, **kw):
+    def __init__(self, root, split: str = "train", height: int = 256, width: int = 320, frame_ids=None,
+                 input_crop=EDGE_REGION, **kw):
         if split not in ("train", "val", "test"):
             raise ValueError(f"NYU split must be 'train', 'val' or 'test', got {split!r}")
+        self.input_crop = check_region(input_crop) if split == "test" else None
         frame_ids = frame_ids or ((0,) if split == "test" else (0, -1, 1))
         if split == "test":
             kw.setdefault("full_res_gt", True)
@@ -237,7 +279,8 @@ class NYUDataset(SequenceDataset):
             n = len(LabeledMat(self.mat_path))
             if idx.max() >= n:
                 raise ValueError(f"{root}/splits.mat: test index {idx.max() + 1} beyond the {n} labelled images")
-            self.sequences = [Sequence("nyu_test", [int(i) for i in idx], RGB_K.copy(), depth=[int(i) for i in idx])]
+            self.sequences = [Sequence("nyu_test", [int(i) for i in idx], crop_intrinsics(RGB_K, self.input_crop),
+                                       depth=[int(i) for i in idx])]
         else:
             self.sequences = [self._scene(root, n) for n in self._scene_names(root, split)]
         self._finalize(f"NYU {root} ({split})")
@@ -274,10 +317,17 @@ class NYUDataset(SequenceDataset):
         return self._mat
 
     def load_rgb(self, seq: Sequence, i: int) -> np.ndarray:
-        return self._labeled().image(seq.rgb[i]) if self.split == "test" else read_rgb(seq.rgb[i])
+        """(H0, W0, 3) uint8: a prepared frame, or the test image's ``input_crop`` region."""
+        if self.split != "test":
+            return read_rgb(seq.rgb[i])
+        return np.ascontiguousarray(crop_region(self._labeled().image(seq.rgb[i]), self.input_crop))
 
     def load_depth(self, seq: Sequence, i: int):
-        return self._labeled().depth(seq.depth[i]) if self.split == "test" else None
+        """(H0, W0) float32 metres of the test image's ``input_crop`` region (the pixels the network sees); None
+        for "train" / "val"."""
+        if self.split != "test":
+            return None
+        return np.ascontiguousarray(crop_region(self._labeled().depth(seq.depth[i]), self.input_crop))
 
     def __getstate__(self):  # h5py handles do not pickle: reopen in each worker
         state = self.__dict__.copy()

@@ -9,16 +9,38 @@ sequence, :mod:`mi_lib.data.rgbd`) trains on every frame and tests on one frame 
 
 Evaluation (Sec. 4): per-image median scaling, GT in (min_depth, max_depth), predictions clamped to the same range.
 Crops are (y0, y1, x0, x1) at 640x480 (``crop_ref_hw``); mi_lib.evaluate upsamples predictions to the GT
-resolution (640x480 for NYUv2) and scales the crop to it, so at 640x480 the crop is used as given.
+resolution and maps the crop onto it (:meth:`EvalProtocol.crop_at`).
+
+NYUv2 test protocols, ``get_protocol("nyu", crop=..., input_crop=...)`` (``--crop`` / ``--input-crop`` of
+``python -m mi_lib.evaluate``). ``input_crop`` is the region of the labelled 640x480 image that goes into the
+network, GT cut the same way (:class:`mi_lib.data.nyu.NYUDataset`); ``crop`` is the evaluation crop of the 640x480
+frame, applied inside that region. What the public code does (read in its repositories):
+
+- SC-Depth / Bian et al. (JiawangBian/sc_depth_pl: datasets/test_folder.py, test.py, losses/loss_functions.py
+  ``compute_errors``): the whole 640x480 test image rescaled to the training size, GT at 640x480, mask rows 45:471,
+  columns 41:601, caps 0.1-10 m, median scaling -> ``crop="bian", input_crop="none"`` (this project's default before
+  2026-12-16).
+- P2Net (svip-lab/Indoor-SfMLearner: datasets/nyu_dataset.py ``NYUTestDataset``, evaluation/nyuv2_eval_depth.py):
+  image and GT both cut to rows 44:471, columns 40:601 before the network, the whole cut GT scored
+  -> ``crop="p2net"`` (input_crop "eval": the crop itself). P2Net upsamples with nearest neighbour and masks only
+  gt > 0; here bilinear and the caps, as for every protocol.
+- IndoorDepth (fcntes/IndoorDepth: evaluate_nyu_depth.py, whose dataset class is HalleyJiang/PLNet's
+  datasets/nyu_dataset.py): image and GT cut 16 px per side like the training frames (K's principal point shifted),
+  mask P2Net's crop mapped into the cut (``default_crop`` minus 16) -> ``crop="p2net", input_crop="edge"``.
+- Default, ``crop="bian", input_crop="edge"``: the training crop at test time (as IndoorDepth; the focal lengths at
+  the network equal training's) and Bian et al.'s crop, which the paper follows, mapped into it (rows 464:471 of
+  Bian's crop lie outside the training crop and are not scored).
 """
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
+from .nyu import BIAN_CROP, EDGE_REGION, FULL_FRAME, P2NET_CROP, check_region
 from .samples import resolve_root
 
-__all__ = ["DATASETS", "EvalProtocol", "scale_crop", "get_protocol", "get_dataset", "default_root", "PAPER_ROWS", "PAPER_TABLES"]
+__all__ = ["DATASETS", "EvalProtocol", "scale_crop", "crop_within", "get_protocol", "get_dataset", "default_root",
+           "NYU_CROPS", "NYU_INPUT_CROPS", "PAPER_ROWS", "PAPER_TABLES"]
 
 DATASETS = ("synthetic", "nyu", "euroc", "7scenes", "tum", "rgbd", "folder")
 _SIZES = {"synthetic": (96, 128), "nyu": (256, 320), "euroc": (256, 512), "7scenes": (256, 320),
@@ -27,7 +49,9 @@ _SIZES = {"synthetic": (96, 128), "nyu": (256, 320), "euroc": (256, 512), "7scen
 
 @dataclass(frozen=True)
 class EvalProtocol:
-    """Depth-evaluation rules of one dataset. crop: (y0, y1, x0, x1) rows/cols kept at ``crop_ref_hw`` or None."""
+    """Depth-evaluation rules of one dataset. crop: (y0, y1, x0, x1) rows/cols kept at ``crop_ref_hw`` or None.
+    input_crop: the region (y0, y1, x0, x1) at ``crop_ref_hw`` that the dataset feeds to the network and whose GT
+    it returns (NYUv2's test images, :class:`mi_lib.data.nyu.NYUDataset`), or None: the whole frame."""
     min_depth: float = 0.1
     max_depth: float = 10.0
     crop: tuple | None = None
@@ -35,10 +59,15 @@ class EvalProtocol:
     crop_ref_hw: tuple = (480, 640)
     test_every: int = 1
     note: str = ""
+    input_crop: tuple | None = None
 
     def crop_at(self, height: int, width: int):
-        """The crop scaled to a ``height`` x ``width`` evaluation (rounded), or None."""
-        return scale_crop(self.crop, (height, width), self.crop_ref_hw)
+        """The crop on a ``height`` x ``width`` GT that covers ``input_crop`` (or the whole frame): the part of
+        ``crop`` inside the region, in the region's pixels, scaled (rounded); None for no crop."""
+        if self.input_crop is None:
+            return scale_crop(self.crop, (height, width), self.crop_ref_hw)
+        y0, y1, x0, x1 = self.input_crop
+        return scale_crop(crop_within(self.crop, self.input_crop), (height, width), (y1 - y0, x1 - x0))
 
 
 def scale_crop(crop, hw, ref_hw=(480, 640)):
@@ -50,9 +79,30 @@ def scale_crop(crop, hw, ref_hw=(480, 640)):
     return (round(y0 * sy), round(y1 * sy), round(x0 * sx), round(x1 * sx))
 
 
+def crop_within(crop, region):
+    """The part of ``crop`` (y0, y1, x0, x1) inside ``region`` (same frame), in the region's pixels (origin at the
+    region's corner); None for no crop. ValueError if they do not overlap."""
+    if crop is None:
+        return None
+    y0, y1 = max(crop[0], region[0]) - region[0], min(crop[1], region[1]) - region[0]
+    x0, x1 = max(crop[2], region[2]) - region[2], min(crop[3], region[3]) - region[2]
+    if y0 >= y1 or x0 >= x1:
+        raise ValueError(f"the evaluation crop {crop} lies outside the input region {region}")
+    return y0, y1, x0, x1
+
+
+#: NYUv2 evaluation crops (``get_protocol("nyu", crop=...)``) and input regions (``input_crop=...``; "eval": the
+#: evaluation crop itself, as P2Net cuts its input). See the module docstring for which public code does what.
+NYU_CROPS = {"bian": BIAN_CROP, "p2net": P2NET_CROP}
+NYU_INPUT_CROPS = {"edge": EDGE_REGION, "eval": None, "none": FULL_FRAME}
+_NYU_DEFAULT_INPUT = {"bian": "edge", "p2net": "eval"}
+_NYU_NOTES = {("bian", "none"): "SC-Depth's protocol: whole image in, Bian et al.'s crop",
+              ("bian", "edge"): "training crop in (as IndoorDepth), Bian et al.'s crop",
+              ("p2net", "eval"): "P2Net's protocol: its crop of image and GT",
+              ("p2net", "edge"): "IndoorDepth's protocol: training crop in, P2Net's crop"}
+
 _PROTOCOLS = {
-    "nyu": EvalProtocol(0.1, 10.0, (45, 471, 41, 601), True, note="654 labelled test images; Bian et al.'s crop"),
-    "nyu_p2net": EvalProtocol(0.1, 10.0, (44, 471, 40, 601), True, note="P2Net's crop"),
+    "nyu": EvalProtocol(0.1, 10.0, note="654 labelled test images"),  # crop, input_crop: set by get_protocol
     "euroc": EvalProtocol(0.1, 10.0, None, True, note="V2_01, GT from the Vicon scan in the rectified 752x480 image"),
     "7scenes": EvalProtocol(0.1, 10.0, None, True, test_every=30, note="TestSplit sequences, one frame in 30"),
     "tum": EvalProtocol(0.1, 10.0, None, True, test_every=30, note="not in the paper; 7-Scenes-like protocol"),
@@ -61,17 +111,29 @@ _PROTOCOLS = {
 }
 
 
-def get_protocol(name: str, crop: str | None = None) -> EvalProtocol:
-    """Protocol for a ``--data`` name; for "nyu", ``crop="p2net"`` selects P2Net's crop instead of Bian et al.'s."""
-    if name == "nyu" and crop == "p2net":
-        return _PROTOCOLS["nyu_p2net"]
-    if crop not in (None, "bian"):
-        raise ValueError(f"unknown crop {crop!r}; expected 'bian' or 'p2net' (NYUv2 only)")
+def get_protocol(name: str, crop: str | None = None, input_crop: str | None = None) -> EvalProtocol:
+    """Protocol for a ``--data`` name. NYUv2 only: ``crop`` "bian" (default) or "p2net" (:data:`NYU_CROPS`),
+    ``input_crop`` "edge" (the training crop; default with "bian"), "eval" (the crop itself; default with "p2net")
+    or "none" (the whole image) (:data:`NYU_INPUT_CROPS`); the module docstring says which public protocol each
+    pair is."""
     if name == "folder":
         raise ValueError("the 'folder' source has no ground truth, so there is no evaluation protocol")
     if name not in _PROTOCOLS:
         raise ValueError(f"unknown dataset {name!r}; expected one of {', '.join(DATASETS)}")
-    return _PROTOCOLS[name]
+    if name != "nyu":
+        if crop not in (None, "bian") or input_crop is not None:
+            raise ValueError(f"crop and input_crop choose NYUv2's protocol; {name!r} has one protocol")
+        return _PROTOCOLS[name]
+    crop = crop or "bian"
+    if crop not in NYU_CROPS:
+        raise ValueError(f"unknown crop {crop!r}; expected one of {', '.join(NYU_CROPS)}")
+    input_crop = input_crop or _NYU_DEFAULT_INPUT[crop]
+    if input_crop not in NYU_INPUT_CROPS:
+        raise ValueError(f"unknown input_crop {input_crop!r}; expected one of {', '.join(NYU_INPUT_CROPS)}")
+    region = check_region(NYU_INPUT_CROPS[input_crop] or NYU_CROPS[crop])
+    note = _NYU_NOTES.get((crop, input_crop), f"input {input_crop}, crop {crop}")
+    return replace(_PROTOCOLS["nyu"], crop=NYU_CROPS[crop], input_crop=region,
+                   note=f"654 labelled test images; {note}")
 
 
 def default_root(name: str) -> str:
@@ -83,8 +145,10 @@ def default_root(name: str) -> str:
 
 def get_dataset(name: str, root=None, split: str = "train", height: int | None = None, width: int | None = None,
                 frame_ids=None, **kw):
-    """Dataset for ``--data name``. ``kw`` goes to the class (num_scales, color_aug, flip, seed, sequences,
-    scenes, intrinsics, depth_scale, ...); "folder" needs ``root`` (a video or image folder) and ``intrinsics``, "rgbd"
+    """Dataset for ``--data name``: the one dataset factory (:func:`mi_lib.data.loader.make_dataset` turns a config
+    into these arguments). ``kw`` goes to the class (num_scales, color_aug, flip, seed, sequences, scenes,
+    intrinsics, depth_scale, NYUv2's test ``input_crop``, the synthetic world's num_scenes / frames_per_scene / mode /
+    cache, ...); "folder" needs ``root`` (a video or image folder) and ``intrinsics``, "rgbd"
     needs ``root`` (an RGB-D sequence folder or a tree of them). ``root`` may be
     ``embedded:<name>``, a clip shipped in the package (:mod:`mi_lib.data.samples`)."""
     if name not in DATASETS:

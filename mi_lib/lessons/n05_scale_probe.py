@@ -3,11 +3,11 @@
 
 From one pair of views, (S x D_rel, s x t) and (D, t) give the same warp: the photometric loss alone cannot tell the
 metres. The notebook's cells run a controlled probe in which they become observable: the **GT poses** (metric
-translation, ``model.oracle_pose``) replace the pose network, the depth network's shape (encoder + decoder) is the
-shipped ``full`` model's, frozen (:func:`mi_lib.scale_stage.scale_model`), and only a fresh scale network is trained
+translation, ``model.diagnostics.oracle_pose``) replace the pose network, the depth network's shape (encoder +
+decoder) is the shipped ``full`` model's, frozen (:func:`mi_lib.scale_stage.scale_model`), and only a fresh scale network is trained
 (:func:`mi_lib.scale_stage.train_scale`) with the project's loss (Eq. 7, no consistency term), with the CPU recipe's
-scale switches (``rel_normalize``: S is the image's geometric-mean depth; ``scale_head="log"``;
-``scale_fc_act="leaky"``; no dropout). Then S must follow each room. This module holds its data and its figures:
+scale switches (``recipe.rel_normalize``: S is the image's geometric-mean depth; ``scale_head="log"``;
+``recipe.scale_fc_act="leaky"``; no dropout). Then S must follow each room. This module holds its data and its figures:
 
 * :func:`probe_config` - the probe's config; :func:`probe_datasets` - its training rooms (augmented, to train; plain,
   to read S) and unseen test rooms; :func:`probe_set` - evenly spaced probe images of every room with their GT median.
@@ -29,7 +29,7 @@ def probe_config(rooms: int = 8, frames: int = 20, height: int = 64, width: int 
     training rooms of ``frames`` frames."""
     from ..config import resolve
     from ..scale_stage import stage_config
-    over = {"model.init_depth": 2.5, "data.height": height, "data.width": width}
+    over = {"model.recipe.init_depth": 2.5, "data.height": height, "data.width": width}
     return stage_config(resolve(None, "demo_synthetic", [f"{k}={v}" for k, v in over.items()]), rooms, frames, seed)
 
 

@@ -6,7 +6,7 @@
   figure in place (an IPython display handle, so it also works in a headless nbconvert run).
 * :func:`draw_loss_curves` - the same figure from a finished history.
 * :func:`log_terms`, :func:`log_series`, :func:`draw_log`, :func:`start_end` - a metrics CSV
-  (:func:`mi_lib.logging.read_log` rows) plotted term by term, for the widget over the shipped ``full`` log (the
+  (:func:`mi_lib.training_log.read_log` rows) plotted term by term, for the widget over the shipped ``full`` log (the
   notebook makes it with :func:`mi_lib.lessons.widgets.figure_widget`).
 
 Every ``draw_*`` returns a matplotlib Figure created with pyplot and shows nothing.

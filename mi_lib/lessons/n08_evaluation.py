@@ -12,6 +12,8 @@
   (the notebook runs the models; the figure draws their trajectories).
 * :func:`train_log_series`, :func:`draw_log_series` - a training log's per-step curves (e.g. the auto-mask share of
   the shipped checkpoints' pose stage, ``log_stage1.csv``).
+* :func:`draw_intervals` - differences between ablation rows with their bootstrap intervals over test rooms
+  (:mod:`mi_lib.ablation_stats`).
 
 Figures are created with pyplot and returned; nothing is shown or saved here.
 """
@@ -27,7 +29,8 @@ from ..viz import colorize_depth, to_hwc
 from .common import image_array, sample_pair
 
 __all__ = ["median_scaling_example", "draw_median_scaling", "predict_scaled", "draw_comparison", "versus_constant",
-           "pose_sequences", "trajectories", "draw_trajectories", "train_log_series", "draw_log_series"]
+           "pose_sequences", "trajectories", "draw_trajectories", "train_log_series", "draw_log_series",
+           "draw_intervals"]
 
 
 # ------------------------------------------------------------------------------------------- median scaling
@@ -147,7 +150,7 @@ def trajectories(model, seq) -> tuple[np.ndarray, np.ndarray]:
     rel_gt, rel_pred = [], []
     for s in seq:
         p = sample_pair(s)
-        depth = model.depth_forward(p["target"])[("depth", 0)]
+        depth = model.depth_forward(p["target"])[("depth", 0, 0)]
         out = model.pose_net(p["target"], p["source"], torch.tensor([True]), depth, p["K"], p["inv_K"])
         rel_gt.append(p["T_gt"][0].double().numpy())
         rel_pred.append(out["T"][0].double().numpy())
@@ -194,13 +197,13 @@ def draw_trajectories(seqs, preds: dict, figsize=None):
 
 # ------------------------------------------------------------------------------------------- training logs
 def train_log_series(path, columns=("automask_frac",)) -> dict:
-    """The ``split == "train"`` rows of a training log CSV (:func:`mi_lib.logging.read_log`) as arrays.
+    """The ``split == "train"`` rows of a training log CSV (:func:`mi_lib.training_log.read_log`) as arrays.
 
     Returns {"step": (N,) int array, column: (N,) float array for each of ``columns``}, sorted by step. A resumed
     run logs the steps between its last checkpoint and the stop twice; the later row of a step replaces the
     earlier, as the resumed run replaced those weights. Raises ValueError if a column is missing or no train row.
     """
-    from ..logging import read_log
+    from ..training_log import read_log
     by_step = {}
     for r in read_log(path):
         if r.get("split") == "train" and "step" in r:
@@ -231,5 +234,29 @@ def draw_log_series(series: dict, column: str = "automask_frac", dashed=(), ylab
     ax.legend(fontsize=8)
     if title:
         ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+# ------------------------------------------------------------------------------------------- seeds and rooms
+def draw_intervals(panels: dict, xlabel: str = "difference in AbsRel", figsize=(9, 3.2)):
+    """One panel per entry: each comparison's AbsRel difference (dot; red where the whole interval is below 0) with
+    its 95 % bootstrap interval over test rooms (bar); left of the dashed zero line = the first row is better.
+
+    panels: {title: {label: {"diff", "lo", "hi"}}} (:func:`mi_lib.ablation_stats.bootstrap_diff`).
+    """
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, len(panels), figsize=figsize, sharex=True, squeeze=False)
+    for ax, (title, rows) in zip(axes[0], panels.items()):
+        names = list(rows)
+        for y, n in enumerate(names):
+            r = rows[n]
+            ax.plot([r["lo"], r["hi"]], [y, y], color="C0", lw=3, solid_capstyle="butt")
+            ax.plot(r["diff"], y, "o", color="C3" if r["hi"] < 0 else "0.3")
+        ax.axvline(0.0, color="k", ls="--", lw=1)
+        ax.set_yticks(range(len(names)), names)
+        ax.set_ylim(-0.6, len(names) - 0.4)
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel(xlabel)
     fig.tight_layout()
     return fig

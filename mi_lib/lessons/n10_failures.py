@@ -5,8 +5,8 @@ Data and figures only. The diagnostics (log-depth spread, AbsRel, the pose trap'
 given depth (Monodepth2 and ``v1_multiscale``), the free per-pixel depth fit and the loss against a depth scale
 factor are written in the notebook's cells, on :func:`mi_lib.losses.total` and :func:`mi_lib.geometry.warp`. Here:
 
-* :func:`small_config`, :func:`batch_of`, :func:`gt_poses` - a few unaugmented items of the recipe's world as one
-  batch, with their GT relative poses.
+* :func:`small_config`, :func:`batch_of` - a few unaugmented items of the recipe's world as one batch;
+  :func:`gt_poses` (:func:`mi_lib.model.gt_poses`, re-exported) their GT relative poses.
 * :func:`draw_free_depth` - the degenerate minima: the free per-pixel depth fit the notebook ran.
 * :func:`draw_scale_curves` - the loss against a global depth scale factor, with and without ``v1_multiscale``, as
   the notebook computed it (its widget: :func:`mi_lib.lessons.widgets.figure_widget`), and :func:`basin_ratio`, the
@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from ..config import resolve
+from ..model import gt_poses  # re-exported: notebook 10 calls L.gt_poses
 
 __all__ = ["STORED", "SMALL_WORLD", "small_config", "batch_of", "gt_poses", "draw_free_depth", "basin_ratio",
            "draw_scale_curves", "draw_runs"]
@@ -71,11 +72,6 @@ def batch_of(dataset, indices) -> dict:
     """Items ``indices`` of ``dataset`` collated into one batch (the sample layout, without "scene")."""
     items = [{k: v for k, v in dataset[int(i)].items() if k != "scene"} for i in indices]
     return torch.utils.data.default_collate(items)
-
-
-def gt_poses(inputs: dict, frame_ids=(0, -1, 1)) -> dict:
-    """{f: (B, 4, 4) GT T_src_tgt} of a batch's sources."""
-    return {f: inputs[("T_gt", f)] for f in frame_ids if f != 0}
 
 
 # ------------------------------------------------------------------------------------------- degenerate minima

@@ -131,8 +131,14 @@ class ScaleRegressor(ScaleTrunk):
 
     def __init__(self, in_channels: int = 512, attention: bool = True, head: str = "prob", num_bins: int = 11,
                  d_max: float = 10.0, dropout: float = 0.5, width_mult: float = 1.0, fc_act: str = "relu"):
-        super().__init__(in_channels, attention, head, num_bins, d_max, dropout, width_mult, residual=True,
-                         fc_act=fc_act)
+        super().__init__(in_channels=in_channels, attention=attention, head=head, num_bins=num_bins, d_max=d_max,
+                         dropout=dropout, width_mult=width_mult, residual=True, fc_act=fc_act)
+
+    @classmethod
+    def from_config(cls, cfg, in_channels: int, pretrained: bool | None = None) -> "ScaleRegressor":
+        """The regressor of a :class:`mi_lib.config.ModelConfig` on ``in_channels`` shared econv5 features, its
+        widths scaled by ``cfg.width / 64``. ``pretrained`` is unused (no encoder of its own)."""
+        return cls(in_channels=in_channels, width_mult=cfg.width / 64, **_trunk_kwargs(cfg))
 
 
 class _ImageScaleNet(nn.Module):
@@ -147,8 +153,17 @@ class _ImageScaleNet(nn.Module):
         super().__init__()
         self.encoder = ResnetEncoder(num_layers, pretrained=pretrained, num_input_images=1, width=width)
         wm = width / 64 if width_mult is None else width_mult
-        self.regressor = ScaleTrunk(self.encoder.num_ch_enc[-1], attention, head, num_bins, d_max, dropout, wm,
+        self.regressor = ScaleTrunk(in_channels=self.encoder.num_ch_enc[-1], attention=attention, head=head,
+                                    num_bins=num_bins, d_max=d_max, dropout=dropout, width_mult=wm,
                                     residual=self._residual, fc_act=fc_act)
+
+    @classmethod
+    def from_config(cls, cfg, in_channels: int | None = None, pretrained: bool | None = None) -> "_ImageScaleNet":
+        """The network of a :class:`mi_lib.config.ModelConfig`: its own ResNet-18 (Table 1 rows I-II) of width
+        ``cfg.width``, ImageNet-initialised when ``pretrained`` (``None``: ``cfg.pretrained``). ``in_channels`` is
+        unused (it reads the image)."""
+        imagenet = cfg.pretrained if pretrained is None else bool(pretrained)
+        return cls(num_layers=18, width=cfg.width, pretrained=imagenet, **_trunk_kwargs(cfg))
 
     def forward(self, image: torch.Tensor) -> Dict[str, Optional[torch.Tensor]]:
         return self.regressor(self.encoder(image)[-1])  # encoder's last feature (B, c4, H/32, W/32)
@@ -170,6 +185,21 @@ class ScaleNet(_ImageScaleNet):
 
 
 SCALE_NETS = {"regressor": ScaleRegressor, "cnn": ScaleCNN, "resnet": ScaleNet}
+
+
+def _trunk_kwargs(cfg) -> dict:
+    """The trunk's keyword arguments from a :class:`mi_lib.config.ModelConfig` (its scale fields)."""
+    return dict(attention=cfg.scale_attention, head=cfg.scale_head, num_bins=cfg.scale_bins, d_max=cfg.d_max,
+                dropout=cfg.scale_dropout, fc_act=cfg.recipe.scale_fc_act)
+
+
+def scale_net_from_config(cfg, in_channels: int, pretrained: bool | None = None) -> nn.Module:
+    """The scale network ``cfg.scale_net`` of a :class:`mi_lib.config.ModelConfig`: the regressor on
+    ``in_channels`` econv5 features, or ScaleCNN / ScaleNet with their own ResNet-18 on the image, ImageNet-initialised
+    when ``pretrained`` (``None``: ``cfg.pretrained``; Table 1 rows I-II: "pre-trained ResNet-18")."""
+    if cfg.scale_net not in SCALE_NETS:
+        raise ValueError(f"model.scale_net must be one of {sorted(SCALE_NETS)}, got {cfg.scale_net!r}")
+    return SCALE_NETS[cfg.scale_net].from_config(cfg, in_channels=in_channels, pretrained=pretrained)
 
 
 def build_scale_net(kind: str = "regressor", **kw) -> nn.Module:

@@ -35,6 +35,8 @@ _LIGHT_R0 = 2.0
 #: mip level bias: +1 level (2x wider texture filter) stands in for lens / sensor blur; it keeps near-Nyquist texture
 #: content, which no bilinear warp can reproduce, low (warp residual ~0.1x the unwarped error instead of ~0.2x)
 LOD_BIAS = 1.0
+#: image rows per band of the box test: each band tests only the boxes whose projection reaches its rows
+BAND_ROWS = 16
 _RAY_CACHE: dict = {}
 
 
@@ -101,6 +103,55 @@ def _visible_boxes(c: dict, R: np.ndarray, o: np.ndarray, K: np.ndarray, height:
     return np.nonzero(~outside)[0]
 
 
+def _box_rows(c: dict, vis: np.ndarray, R: np.ndarray, o: np.ndarray, K: np.ndarray, height: int) -> np.ndarray:
+    """(N, 2) int rows [first, last + 1) of the image that boxes ``vis`` may cover: the rows of their 8 projected
+    corners, 1 row of margin; all rows for a box with a corner not in front of the camera (its projection is then
+    not bounded by the corners')."""
+    lo, hi = c["lo64"][vis], c["hi64"][vis]
+    sel = np.array([[(i >> k) & 1 for k in range(3)] for i in range(8)], dtype=float)  # (8, 3)
+    cam = (lo[:, None] + sel[None] * (hi - lo)[:, None] - o) @ R  # (N, 8, 3) camera frame (R = R_wc)
+    z = cam[..., 2]
+    front = (z > 1e-6).all(axis=1)
+    v = K[1, 1] * cam[..., 1] / np.where(front[:, None], z, 1.0) + K[1, 2]  # (N, 8) pixel rows of the corners
+    first = np.where(front, np.floor(v.min(axis=1)) - 1, 0).clip(0, height)
+    last = np.where(front, np.ceil(v.max(axis=1)) + 2, height).clip(0, height)
+    return np.stack([first, last], 1).astype(np.int64)
+
+
+def _slab_nearest(lo_o: torch.Tensor, hi_o: torch.Tensor, invT: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Slab test of (N, 3) boxes (corners relative to the camera centre) against (3, P) inverse ray directions ->
+    (P,) distance to the nearest box entry (inf: none in front) and (P,) its index in 0..N-1 (the first on a tie)."""
+    tnear = tfar = None
+    for a in range(3):  # one axis at a time on (N, P) tensors
+        t1 = torch.outer(lo_o[:, a], invT[a])  # (N, P)
+        t2 = torch.outer(hi_o[:, a], invT[a])
+        near, far = torch.minimum(t1, t2), torch.maximum(t1, t2)
+        tnear = near if tnear is None else torch.maximum(tnear, near, out=tnear)
+        tfar = far if tfar is None else torch.minimum(tfar, far, out=tfar)
+    miss = (tnear > tfar) | (tnear <= 1e-4)
+    return tnear.masked_fill_(miss, math.inf).min(0)
+
+
+def _nearest_box(lo_o: torch.Tensor, hi_o: torch.Tensor, inv: torch.Tensor, rows: np.ndarray,
+                 width: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`_slab_nearest` over the (P, 3) rays of a row-major image ``width`` wide, band by band of
+    ``BAND_ROWS`` rows, each band against only the boxes whose ``rows`` (from :func:`_box_rows`) reach it. A box
+    left out cannot be hit in that band, so distances and indices are those of one test against all boxes."""
+    P = inv.shape[0]
+    invT = inv.T.contiguous()  # (3, P)
+    tbox = torch.full((P,), math.inf, dtype=inv.dtype, device=inv.device)
+    ib = torch.zeros(P, dtype=torch.long, device=inv.device)
+    for r0 in range(0, P // width, BAND_ROWS):
+        r1 = r0 + BAND_ROWS
+        sel = np.nonzero((rows[:, 0] < r1) & (rows[:, 1] > r0))[0]  # ascending: a tie keeps the first box
+        if len(sel):
+            band = slice(r0 * width, r1 * width)
+            sel_t = torch.from_numpy(sel).to(inv.device)
+            tbox[band], i = _slab_nearest(lo_o.index_select(0, sel_t), hi_o.index_select(0, sel_t), invT[:, band])
+            ib[band] = sel_t.index_select(0, i)
+    return tbox, ib
+
+
 def _sample(c, mat, level, u, v):
     """Bilinear, wrapping texture lookup at mip ``level`` (P,) long; u, v (P,) in texture repeats -> (P, 3).
 
@@ -118,7 +169,7 @@ def _sample(c, mat, level, u, v):
 
 
 @contextlib.contextmanager
-def _cpu_threads(n, device):
+def limit_cpu_threads(n, device):
     """Temporarily limit torch's CPU intra-op threads (restored afterwards)."""
     prev = torch.get_num_threads()
     if n is None or torch.device(device).type != "cpu" or prev <= n:
@@ -145,7 +196,7 @@ def render_torch(scene: Scene, pose_c2w, K, height: int, width: int, exposure: f
         dict with "rgb" (H, W, 3) float32 in [0, 1], "depth" (H, W) float32 z-depth metres (0 where invalid),
         "valid" (H, W) bool (a surface was hit), "surface" (H, W) int64 surface id (module docstring of scene.py).
     """
-    with _cpu_threads(num_threads, device):
+    with limit_cpu_threads(num_threads, device):
         return _render(scene, pose_c2w, K, height, width, exposure, device)
 
 
@@ -176,16 +227,7 @@ def _render(scene: Scene, pose_c2w, K, height: int, width: int, exposure: float,
     if len(vis):
         vis_t = torch.from_numpy(vis).to(device)
         lo_o, hi_o = c["lo"].index_select(0, vis_t) - ot, c["hi"].index_select(0, vis_t) - ot  # (N, 3)
-        invT = inv.T.contiguous()  # (3, P)
-        tnear = tfar = None
-        for a in range(3):  # slab test, one axis at a time on (N, P) tensors
-            t1 = torch.outer(lo_o[:, a], invT[a])  # (N, P)
-            t2 = torch.outer(hi_o[:, a], invT[a])
-            near, far = torch.minimum(t1, t2), torch.maximum(t1, t2)
-            tnear = near if tnear is None else torch.maximum(tnear, near, out=tnear)
-            tfar = far if tfar is None else torch.minimum(tfar, far, out=tfar)
-        miss = (tnear > tfar) | (tnear <= 1e-4)
-        tbox, ib = tnear.masked_fill_(miss, math.inf).min(0)  # (P,)
+        tbox, ib = _nearest_box(lo_o, hi_o, inv, _box_rows(c, vis, R, o, K, height), width)  # (P,)
         box = tbox < t
         if bool(box.any()):
             pix = torch.nonzero(box)[:, 0]

@@ -19,11 +19,13 @@ listed in its manifest (or marker) and this one does not make are removed; no ot
 """
 from __future__ import annotations
 
+import collections
 import contextlib
 import json
 import os
 import re
 import shutil
+from concurrent.futures import ThreadPoolExecutor
 
 import cv2
 import numpy as np
@@ -32,12 +34,15 @@ from ..common import check_resolution
 from ..io import write_text
 from ..sevenscenes import SYNTHETIC_INCOMPLETE, SYNTHETIC_MANIFEST
 from .dataset import SyntheticDataset
+from .render import limit_cpu_threads
 from .scene import SPLITS
 from .trajectory import MODES
 
 __all__ = ["write_sequences", "SPLIT_FILES", "sequence_dir_name"]
 
 SPLIT_FILES = {"train": "TrainSplit.txt", "val": "ValSplit.txt", "test": "TestSplit.txt"}
+WORKERS = 2      # threads that render and write frames (torch and cv2 release the GIL; one CPU thread each)
+MAX_PENDING = 4  # frames handed to the workers and not yet written (bounded memory)
 
 
 def sequence_dir_name(i: int) -> str:
@@ -121,8 +126,9 @@ def write_sequences(out_dir, num_scenes: int, frames: int, height: int, width: i
                                    "sequences": sorted(owned | set(names))}) + "\n")  # the reader refuses until done
     from tqdm.auto import tqdm
     bar = tqdm(total=num_scenes * frames, desc=f"synthetic {split} ({mode})", unit="frame", disable=not progress)
-    try:
-        written = [_write_sequence(ds, i, name, out_dir, frames, bar) for i, name in enumerate(names)]
+    try:  # one torch CPU thread per worker, set once here (render_torch's own limit then changes nothing)
+        with limit_cpu_threads(1, ds.device), ThreadPoolExecutor(WORKERS, thread_name_prefix="synthetic") as pool:
+            written = [_write_sequence(ds, i, name, out_dir, frames, bar, pool) for i, name in enumerate(names)]
     finally:
         bar.close()
     _remove_stale(out_dir, owned, names, old_split, split)
@@ -139,23 +145,45 @@ def write_sequences(out_dir, num_scenes: int, frames: int, height: int, width: i
     return written
 
 
-def _write_sequence(ds, i: int, name: str, out_dir: str, frames: int, bar) -> str:
-    """Render sequence ``i`` of ``ds`` into ``out_dir/.name.partial``, then swap it in as ``out_dir/name``."""
+def _write_frame(ds, i: int, k: int, stem: str) -> None:
+    """Render kept frame k of sequence i of ``ds`` into its three files: ``stem.color.png`` (H, W, 3) uint8 RGB,
+    ``stem.depth.png`` uint16 mm (z-depth rounded, clipped to 65.534 m; 0 stays invalid), ``stem.pose.txt`` the
+    (4, 4) camera-to-world T_w_c."""
+    rgb, depth = ds.frame(i, k)
+    pose = ds.pose(i, k)
+    mm = np.clip(np.round(depth.astype(np.float64) * 1000.0), 0, 65534).astype(np.uint16)
+    _write_png(stem + ".color.png", rgb)
+    _write_png(stem + ".depth.png", mm)
+    with open(stem + ".pose.txt", "w") as fh:
+        fh.write(_fmt_matrix(pose))
+
+
+def _write_sequence(ds, i: int, name: str, out_dir: str, frames: int, bar, pool) -> str:
+    """Render sequence ``i`` of ``ds`` into ``out_dir/.name.partial``, then swap it in as ``out_dir/name``.
+
+    The frames render and are written in ``pool``'s threads (at most ``MAX_PENDING`` in flight), frame 0 first: it
+    builds the scene's textures and tensors, which the others share. All frames are on disk, and a failed one has
+    raised here, before the folder is swapped in.
+    """
     final = os.path.join(out_dir, name)
     tmp = os.path.join(out_dir, f".{name}.partial")
     shutil.rmtree(tmp, ignore_errors=True)  # leftovers of an interrupted run
     os.makedirs(tmp)
     with open(os.path.join(tmp, "camera-intrinsics.txt"), "w") as fh:
         fh.write(_fmt_matrix(ds.K))
-    for k in range(frames):
-        rgb, depth = ds.frame(i, k)
-        mm = np.clip(np.round(depth.astype(np.float64) * 1000.0), 0, 65534).astype(np.uint16)
-        stem = os.path.join(tmp, f"frame-{k:06d}")
-        _write_png(stem + ".color.png", rgb)
-        _write_png(stem + ".depth.png", mm)
-        with open(stem + ".pose.txt", "w") as fh:
-            fh.write(_fmt_matrix(ds.pose(i, k)))
-        bar.update(1)
+    pending = collections.deque()
+    try:
+        for k in range(frames):
+            pending.append(pool.submit(_write_frame, ds, i, k, os.path.join(tmp, f"frame-{k:06d}")))
+            while pending and (k == 0 or len(pending) > MAX_PENDING or pending[0].done()):
+                pending.popleft().result()  # re-raises a failed frame
+                bar.update(1)
+        while pending:
+            pending.popleft().result()
+            bar.update(1)
+    finally:
+        for f in pending:  # an error or Ctrl-C: drop the frames not yet written (the folder stays .partial)
+            f.cancel()
     if os.path.exists(final):  # overwrite: swap in the new folder, then remove the old one
         old = os.path.join(out_dir, f".{name}.old")
         shutil.rmtree(old, ignore_errors=True)
