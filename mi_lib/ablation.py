@@ -104,13 +104,13 @@ def run_ablation(out_dir="runs/ablation", steps: int = 0, width_preset: str = "t
 def seed_models(token: str, out_dir, steps: int = 0, width_preset: str = "tiny", config: str = "demo_synthetic",
                 overrides=(), progress: bool = True) -> tuple:
     """The four Tables 2-3 rows of one seed: ``token`` "shipped" (the shipped checkpoints,
-    mi_lib/checkpoints/<preset>), "shipped:<world>" (mi_lib/checkpoints/<world>/<preset>, e.g. "shipped:handheld")
+    mi_lib/checkpoints/<preset>), "shipped:<world>" (mi_lib/checkpoints/<world>_<preset>, e.g. "shipped:handheld")
     or an integer k, trained resumably in ``out_dir``/<preset> (k = 0, the layout of :func:`run_ablation`) or
     ``out_dir``/seed<k>/<preset> with ``train.seed=k``. Returns ({preset: model}, the last config)."""
     models, cfg = {}, None
     for preset, _, _ in ABLATION_ROWS:
         if token.startswith("shipped"):
-            folder = f"{token.split(':', 1)[1]}/{preset}" if ":" in token else preset
+            folder = f"{token.split(':', 1)[1]}_{preset}" if ":" in token else preset
             models[preset], cfg = load_model(shipped_checkpoint(folder))
             continue
         k = int(token)
@@ -155,7 +155,7 @@ def main(argv=None) -> int:
     p.add_argument("--width", default="tiny", help="width preset added to each row ('tiny'; '' for the paper's 64)")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="config overrides for every row")
     p.add_argument("--seeds", default="", help="comma list of training seeds ('shipped' = the shipped checkpoints, "
-                   "'shipped:handheld' those of mi_lib/checkpoints/handheld/): "
+                   "'shipped:handheld' those of mi_lib/checkpoints/handheld_<row>/): "
                    "mean +- std over seeds and 95%% bootstrap intervals over test rooms (mi_lib.ablation_stats)")
     p.add_argument("--eval-rooms", type=int, default=32, help="with --seeds: test rooms scored (world seed 0)")
     p.add_argument("--eval-frames", type=int, default=10, help="with --seeds: frames rendered per test room")
