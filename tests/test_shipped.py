@@ -61,3 +61,22 @@ def test_full_metric_S_follows_unseen_rooms_where_full_does_not():
     assert m["global"]["abs_rel"] < 0.8 * f["global"]["abs_rel"]
     assert m["consistency"] < 0.9 * f["consistency"]
     assert abs(m["per_image"]["abs_rel"] - f["per_image"]["abs_rel"]) < 0.01  # median scaling is blind to S
+
+
+@pytest.mark.parametrize("name", [p for p, _, _ in ABLATION_ROWS])
+def test_handheld_rows_are_the_recipe_on_the_handheld_world(name):
+    """mi_lib/checkpoints/handheld_<row>: the same recipe and budget on the hand-held world (issue 13, item 3)."""
+    folder = shipped_checkpoint(f"handheld_{name}").parent
+    for f in ("model.pt", "config.yaml", "log.csv", "log_stage1.csv", "command.txt"):
+        assert (folder / f).is_file(), f
+    recipe = resolve(f"{name},tiny", "demo_synthetic", ["data.mode=handheld"])
+    _, cfg = load_pretrained(f"handheld_{name}")
+    assert cfg.preset == recipe.preset and cfg.model == recipe.model and cfg.data.mode == "handheld"
+    d, r = cfg.data, recipe.data
+    assert (d.height, d.width, d.num_scenes, d.frames_per_scene, d.extra) == \
+           (r.height, r.width, r.num_scenes, r.frames_per_scene, r.extra)
+    log, log1 = read_log(folder / "log.csv"), read_log(folder / "log_stage1.csv")
+    step = torch.load(shipped_checkpoint(f"handheld_{name}"), weights_only=True)["step"]
+    assert step == recipe.train.max_steps == int(log[-1]["step"])
+    assert int(log1[-1]["step"]) == recipe.train.pose_stage_steps
+    assert "--set data.mode=handheld" in (folder / "command.txt").read_text()
