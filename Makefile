@@ -4,7 +4,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 NBVAL  := --nbval --nbval-current-env --nbval-sanitize-with notebooks/sanitize.cfg
 
-.PHONY: setup demo test test-newcomer unit unit-fast lab browser bench gpu-check notebooks student clean
+.PHONY: setup demo test nbval test-newcomer unit unit-fast lab browser bench gpu-check notebooks student clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || python3 -m venv $(VENV)
@@ -18,26 +18,37 @@ setup: $(STAMP)
 demo: $(STAMP)
 	$(PY) -m mi_lib.demo
 
-## every test: unit tests (the real-browser test included: `browser` installs chromium where it can), the notebooks
-## (nbval), then the notebooks as a user's clone sees them
+## every test: unit tests (the real-browser run of every notebook and the student-edition run included: `browser`
+## installs chromium where it can), then the notebooks under nbval as a user's clone sees them (the newcomer check).
+## JOBS pytest-xdist workers (2: this machine's cores; JOBS=0 runs in one process). One torch/OpenMP thread per
+## process: the tests and notebooks set it themselves, OMP_NUM_THREADS=1 covers the CLIs the tests start.
+JOBS ?= 2
+XDIST = $(if $(filter 0,$(JOBS)),,-n $(JOBS))
 test: $(STAMP) browser
-	$(PY) -m pytest -q -p no:cacheprovider tests $(NBVAL) notebooks
+	OMP_NUM_THREADS=1 $(PY) -m pytest -q -p no:cacheprovider $(XDIST) --dist loadgroup tests
 	$(MAKE) --no-print-directory test-newcomer
 
+## the notebooks under nbval in place (the repository's copy, the shared folder visible): what `make notebooks` wrote
+nbval: $(STAMP)
+	$(PY) -m pytest -q -p no:cacheprovider $(NBVAL) notebooks
+
 ## the newcomer check: the stored notebooks re-run from a copy outside the repository with the shared folder hidden
-## (MI_LIB_SHARED=none), so nothing beside the repository can reach a stored output (issue: a student's clone)
+## (MI_LIB_SHARED=none), so nothing beside the repository can reach a stored output (issue: a student's clone).
+## It is `make test`'s nbval run: the stored outputs must come out the same without anything beside the clone.
+## --dist loadscope: each notebook's cells stay in order on one worker.
 test-newcomer: $(STAMP)
 	@d=$$(mktemp -d) && trap 'rm -rf "$$d"' EXIT && mkdir -p "$$d/clone" && cp -r notebooks "$$d/clone/" && \
 	  echo "newcomer check: notebooks from $$d/clone (nothing beside it), MI_LIB_SHARED=none" && \
-	  MI_LIB_SHARED=none $(abspath $(PY)) -m pytest -q -p no:cacheprovider --rootdir "$$d/clone" \
-	    --nbval --nbval-current-env --nbval-sanitize-with "$$d/clone/notebooks/sanitize.cfg" "$$d/clone/notebooks"
+	  MI_LIB_SHARED=none OMP_NUM_THREADS=1 $(abspath $(PY)) -m pytest -q -p no:cacheprovider $(XDIST) --dist loadscope \
+	    --rootdir "$$d/clone" --nbval --nbval-current-env --nbval-sanitize-with "$$d/clone/notebooks/sanitize.cfg" \
+	    "$$d/clone/notebooks"
 
 unit: $(STAMP)
-	$(PY) -m pytest -q tests
+	$(PY) -m pytest -q $(XDIST) --dist loadgroup tests
 
 ## the quick tier: every unit test not marked slow (tests/conftest.py lists the slow ones); make test runs all
 unit-fast: $(STAMP)
-	$(PY) -m pytest -q -p no:cacheprovider -m "not slow" tests
+	$(PY) -m pytest -q -p no:cacheprovider $(XDIST) --dist loadgroup -m "not slow" tests
 
 ## JupyterLab on the course notebooks; --allow-root: it runs in a root container too (a no-op for other users).
 ## Extra options: make lab LAB_ARGS="--no-browser --port 8890"

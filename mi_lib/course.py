@@ -129,10 +129,16 @@ def write_student_edition(src: Path, out: Path) -> list[Path]:
 
 
 def graded_results(path: Path, timeout: int = 600, cwd: Path | None = None) -> dict[str, bool]:
-    """Execute notebook ``path`` from a clean kernel with errors allowed; {grade_id of each graded cell: passed}."""
+    """Execute notebook ``path`` from a clean kernel with errors allowed; {grade_id of each graded cell: passed}.
+
+    Only the cells up to the last graded one run: nothing after it can change a grade (the heavy figures and live
+    runs at the end of some notebooks are skipped, which makes the student-edition test of `make test` faster).
+    """
     import nbformat
     from nbclient import NotebookClient
     nb = nbformat.read(str(path), as_version=4)
+    graded = [i for i, c in enumerate(nb.cells) if c.cell_type == "code" and _meta(c).get("grade")]
+    nb.cells = nb.cells[:graded[-1] + 1] if graded else []
     NotebookClient(nb, timeout=timeout, allow_errors=True, kernel_name="python3",
                    resources={"metadata": {"path": str(cwd or Path(path).parent)}}).execute()
     return {_meta(c)["grade_id"]: not any(o.get("output_type") == "error" for o in c.get("outputs", []))
