@@ -25,4 +25,5 @@ dependencies:
       - nbconvert>=7.8
       - evo>=1.25
       - playwright>=1.40
+      - pytest-xdist>=3.5
       - -e .[dev]

@@ -1,5 +1,5 @@
 """The config's layout: the paper's fields at the top of each section, the CPU recipe's switches under ``recipe``, the
-diagnostic knobs under ``diagnostics`` (mi_lib/config.py); the flat keys of before the split migrated by one table
+diagnostic knobs under ``diagnostics`` (mi_lib/config/schema.py); the flat keys of before the split migrated by one table
 (``LEGACY_KEYS``) wherever they are set; each network built from the config by keyword; each diagnostic knob doing
 what its comment says."""
 from __future__ import annotations

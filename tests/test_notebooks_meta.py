@@ -16,7 +16,7 @@ IMPORT_NAMES = {"torch": "torch", "torchvision": "torchvision", "numpy": "numpy"
                 "ipywidgets": "ipywidgets", "opencv-python-headless": "cv2", "tqdm": "tqdm", "pyyaml": "yaml",
                 "h5py": "h5py", "plyfile": "plyfile", "scipy": "scipy", "jupyterlab": "jupyterlab",
                 "ipykernel": "ipykernel", "nbformat": "nbformat", "evo": "evo", "pytest": "pytest", "nbval": "nbval",
-                "nbconvert": "nbconvert", "playwright": "playwright"}
+                "nbconvert": "nbconvert", "playwright": "playwright", "pytest-xdist": "xdist"}
 
 
 def _declared():

@@ -1,0 +1,39 @@
+"""Typed configuration with the paper's defaults (Sec. 4 "Implementation Details"), named presets, YAML files.
+
+``Config`` holds three dataclasses: ``model`` (architecture switches of the ablation tables), ``train`` (optimiser,
+loss weights, budget) and ``data`` (source, resolution, synthetic-world options). Presets and experiment files only
+override fields; ``resolve(preset=..., config_file=..., overrides=[...])`` applies them in that order.
+
+What is the paper and what is not, in the type. The top-level fields of each section are the paper's (or
+Monodepth2's, where the paper follows it) and the run's plumbing; two sub-sections hold the rest, each default being
+the paper's, so ``Config()`` is the paper:
+
+* ``recipe`` (``model.recipe.*``, ``train.recipe.*``): the CPU recipe's switches, which the shipped models use
+  (``configs/demo_synthetic.yaml``, ``mi_lib/checkpoints/README.md``);
+* ``diagnostics`` (``model.diagnostics.*``, ``train.diagnostics.*``, ``data.diagnostics.*``): knobs of diagnostic
+  runs that no shipped config sets (their results, mostly negative, are in ``mi_lib/checkpoints/README.md``).
+
+The flat spellings of before the split (``model.init_depth``, ``train.warmup_steps``, ...) stay valid: keys are
+migrated by :data:`LEGACY_KEYS` wherever they are set (``--set``, presets, YAML files, checkpoints' saved configs),
+and ``cfg.model.init_depth`` reads and writes ``cfg.model.recipe.init_depth``.
+
+The package, one concept a module (every name is re-exported here: ``from mi_lib.config import X`` is the way in):
+
+* :mod:`mi_lib.config.schema`: the dataclasses and their defaults, ``PRESETS``, the ``LEGACY_KEYS`` table;
+* :mod:`mi_lib.config.loading`: dicts and YAML files (``mi_lib/configs/*.yaml``), dotted-key overrides, ``resolve``;
+* :mod:`mi_lib.config.checks`: ``check_config``, the value checks run before anything is written.
+"""
+from . import checks, schema
+from .checks import check_config
+from .loading import (apply_overrides, config_from_dict, config_to_dict, get_key, list_config_files, load_config_file,
+                      resolve, unaugmented)
+from .schema import (LEGACY_KEYS, PRESETS, Config, DataConfig, DataDiagnostics, ModelConfig, ModelDiagnostics,
+                     ModelRecipe, TrainConfig, TrainDiagnostics, TrainRecipe)
+
+#: module-level tables outside ``__all__``, reachable here as before the split (``tests/test_config_layout.py``)
+SECTIONS, SUBSECTIONS, CHECKS = schema.SECTIONS, schema.SUBSECTIONS, checks.CHECKS
+
+__all__ = ["ModelConfig", "ModelRecipe", "ModelDiagnostics", "TrainConfig", "TrainRecipe", "TrainDiagnostics",
+           "DataConfig", "DataDiagnostics", "Config", "PRESETS", "LEGACY_KEYS", "resolve", "apply_overrides",
+           "unaugmented", "load_config_file", "config_to_dict", "config_from_dict", "list_config_files", "check_config",
+           "get_key"]

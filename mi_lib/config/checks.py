@@ -1,0 +1,87 @@
+"""The value checks run before anything is written: ``check_config`` refuses values that would train nonsense or
+crash mid-run (e.g. a learning rate <= 0, a resolution that is not a multiple of 32, an empty synthetic world, any
+NaN or infinite float, ``max_depth <= min_depth``) with one line naming the first bad key and its value. ``CHECKS``
+is the table of the per-key range tests.
+"""
+from __future__ import annotations
+
+from .loading import _keys, get_key
+from .schema import SECTIONS, Config
+
+def _positive(v) -> bool:
+    return v > 0
+
+
+def _at_least_one(v) -> bool:
+    return v >= 1
+
+
+def _non_negative(v) -> bool:
+    return v >= 0
+
+
+def _multiple_of_32(v) -> bool:
+    return v > 0 and v % 32 == 0
+
+
+# key -> (test, what the value must be); a NaN fails every test
+CHECKS: dict[str, tuple] = {
+    "train.lr": (_positive, "> 0"),
+    "train.lr_decay": (_positive, "> 0"),
+    "train.diagnostics.pose_lr_mult": (_non_negative, ">= 0"),
+    "train.batch_size": (_at_least_one, ">= 1"),
+    "train.epochs": (_at_least_one, ">= 1"),
+    "train.log_every": (_at_least_one, ">= 1"),
+    "train.ckpt_every": (_at_least_one, ">= 1"),
+    "train.max_steps": (_non_negative, ">= 0 (0: no step limit)"),
+    "train.max_minutes": (_non_negative, ">= 0 (0: no time limit)"),
+    "train.diagnostics.warmup_steps": (_non_negative, ">= 0"),
+    "train.keep_every": (_non_negative, ">= 0"),
+    "train.recipe.pose_stage_steps": (_non_negative, ">= 0"),
+    "train.threads": (_non_negative, ">= 0"),
+    "train.num_workers": (_non_negative, ">= 0"),
+    "train.tau": (_non_negative, ">= 0"),
+    "train.gamma": (_non_negative, ">= 0"),
+    "train.alpha": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+    "train.consistency_frame": (lambda v: v in ("source", "target"), "'source' or 'target'"),
+    "data.height": (_multiple_of_32, "a positive multiple of 32"),
+    "data.width": (_multiple_of_32, "a positive multiple of 32"),
+    "model.width": (_at_least_one, ">= 1"),
+    "model.scale_dropout": (lambda v: 0 <= v < 1, "in [0, 1)"),
+    "model.min_depth": (_positive, "> 0"),
+    "model.max_depth": (_positive, "> 0"),
+    "model.d_max": (_positive, "> 0"),
+    "model.num_residual": (_non_negative, ">= 0"),
+}
+
+
+def check_config(cfg: Config) -> Config:
+    """Refuse values that would train nonsense or crash mid-run: raise ValueError with one line naming the first
+    bad key and its value (e.g. ``train.lr = -0.001: must be > 0``; any NaN or infinite float, e.g. ``train.lr =
+    inf: must be a finite number``). Returns ``cfg`` unchanged when all pass."""
+    for key, (ok, must) in CHECKS.items():
+        value = get_key(cfg, key)
+        if not ok(value):
+            raise ValueError(f"config {key} = {value!r}: must be {must}")
+    d = cfg.data
+    if d.name == "synthetic":  # the synthetic world's sizes under their own keys (not the generator's num_scenes)
+        sizes = [("num_scenes", 1, ""), ("frames_per_scene", 1, ""),
+                 ("diagnostics.val_frames_per_scene", 0, " (0: data.frames_per_scene)")]
+        if cfg.train.val_every >= 0:
+            sizes.append(("val_scenes", 1, " (or train.val_every=-1: no validation)"))
+        for name, least, hint in sizes:
+            value = get_key(cfg, f"data.{name}")
+            if isinstance(value, bool) or not isinstance(value, int) or value < least:
+                raise ValueError(f"config data.{name} = {value!r}: must be an integer >= {least}{hint}")
+    for section in SECTIONS:  # +-inf passes the range tests above (lr = inf diverges at step 1)
+        for name in _keys(getattr(cfg, section)):
+            value = get_key(cfg, f"{section}.{name}")
+            if isinstance(value, float) and not abs(value) < float("inf"):
+                raise ValueError(f"config {section}.{name} = {value!r}: must be a finite number")
+    if cfg.model.max_depth <= cfg.model.min_depth:
+        raise ValueError(f"config model.max_depth = {cfg.model.max_depth!r}: must be > model.min_depth "
+                         f"({cfg.model.min_depth!r})")
+    bad = [e for e in cfg.train.lr_decay_epochs if not e >= 0]
+    if bad:
+        raise ValueError(f"config train.lr_decay_epochs = {list(cfg.train.lr_decay_epochs)!r}: epochs must be >= 0")
+    return cfg

@@ -1,0 +1,231 @@
+"""The config's types: the three sections' dataclasses with the paper's defaults (Sec. 4 "Implementation Details"),
+the named presets of the ablation tables, and the one migration table of the flat keys.
+
+* ``ModelConfig`` (the architecture switches: depth factorization, Sec. 3.2; residual pose, Sec. 3.3), ``TrainConfig``
+  (optimiser, loss weights of Eq. 7, budget) and ``DataConfig`` (source, resolution, synthetic world), each with its
+  ``recipe`` (the CPU recipe's switches) and / or ``diagnostics`` (diagnostic knobs) sub-sections, every default the
+  paper's; ``Config`` holds one of each.
+* ``PRESETS``: the ablation rows of Tables 2-3 (DF x residual blocks), the scale-network designs of Table 1, ``tiny``.
+* ``LEGACY_KEYS``: the flat keys of before the recipe / diagnostics split -> their keys now; ``_Section`` and
+  ``_accepts_flat_names`` let the flat attribute and constructor names read and write the nested fields.
+
+Reading, writing and overriding these: :mod:`mi_lib.config.loading`; the value checks: :mod:`mi_lib.config.checks`.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+from dataclasses import dataclass, field
+
+SECTIONS = ("model", "train", "data")
+SUBSECTIONS = ("recipe", "diagnostics")
+
+
+class _Section:
+    """A config section whose fields moved into ``recipe`` / ``diagnostics`` keep their flat attribute names:
+    ``cfg.model.init_depth`` reads and writes ``cfg.model.recipe.init_depth`` (:data:`LEGACY_KEYS`)."""
+
+    _section = ""
+
+    def __getattr__(self, name):  # only reached when the normal lookup fails
+        sub = _MOVED.get(self._section, {}).get(name)
+        if sub is None:
+            raise AttributeError(f"{type(self).__name__!r} has no attribute {name!r}")
+        return getattr(getattr(self, sub), name)
+
+    def __setattr__(self, name, value):
+        sub = _MOVED.get(self._section, {}).get(name)
+        if sub is None:
+            object.__setattr__(self, name, value)
+        else:
+            setattr(getattr(self, sub), name, value)
+
+
+def _accepts_flat_names(cls):
+    """Let ``cls(...)`` and ``dataclasses.replace`` take the flat names too: ``dataclasses.replace(cfg.model,
+    rel_normalize=True)`` gives a copy whose ``recipe`` is its own, with that value (the original is unchanged)."""
+    init = cls.__init__
+
+    @functools.wraps(init)
+    def __init__(self, *args, **kw):
+        moved = {k: kw.pop(k) for k in list(kw) if k in _MOVED[cls._section]}
+        init(self, *args, **kw)
+        for sub in {_MOVED[cls._section][k] for k in moved}:  # replace() passes the original's sub-section: copy it
+            object.__setattr__(self, sub, dataclasses.replace(getattr(self, sub)))
+        for k, v in moved.items():
+            setattr(self, k, v)
+    cls.__init__ = __init__
+    return cls
+
+
+@dataclass
+class ModelRecipe:
+    """The CPU recipe's model switches; each default is the paper's (Monodepth2's) choice."""
+    pose_encoder: str = "resnet"    # resnet (Monodepth2's, the paper) | correlation (cost volume, CPU recipe)
+    init_depth: float = 0.0         # > 0: the disparity convs' biases start at this depth, metres (0: PyTorch init)
+    v1_multiscale: bool = False     # Monodepth2's --v1_multiscale: the loss at scale s is computed at H/2^s x W/2^s
+    rel_normalize: bool = False     # relative depth / its geometric mean per image, so S is the image's
+                                    # geometric-mean depth and the decoder cannot absorb the scale (identifiable S)
+    scale_fc_act: str = "relu"      # relu (the paper) | leaky (no FC unit can die, mi_lib.scale_report)
+
+
+@dataclass
+class ModelDiagnostics:
+    """Knobs of diagnostic runs (no shipped config sets them; results in mi_lib/checkpoints/README.md)."""
+    pose_zero_init: bool = False    # the initial PoseNet starts at the identity pose (Monodepth2: random head init)
+    pose_rot_scale: float = 0.01    # pose heads' axis-angle output factor, radians (Monodepth2: 0.01)
+    pose_trans_scale: float = 0.01  # pose heads' translation output factor (Monodepth2: 0.01)
+    pose_width: int = 0             # ResNet base width of the pose encoder (0: same as ``width``)
+    oracle_pose: bool = False       # the GT ("T_gt", f) replace the pose network: the training step and the
+                                    # scale stage pass them to ``MonoIndoor.forward(poses=...)`` (model.gt_poses)
+
+
+@_accepts_flat_names
+@dataclass
+class ModelConfig(_Section):
+    _section = "model"
+    num_layers: int = 18            # ResNet depth of the depth and pose encoders (18 / 34 / 50)
+    width: int = 64                 # ResNet base width: 64 = faithful ResNet-18; 16 = "tiny" for CPU teaching
+    pretrained: bool = False        # ImageNet init of every ResNet encoder (torchvision cache or one download;
+                                    # on in the paper configs)
+    scales: tuple = (0, 1, 2, 3)    # output scales of the depth decoder
+    frame_ids: tuple = (0, -1, 1)   # target first, then the sources
+    min_depth: float = 0.1          # Monodepth2 range (no factorization): depth in [min_depth, max_depth] metres
+    max_depth: float = 10.0
+    # Depth factorization (Sec. 3.2): depth = S * relative depth, relative depth in [rel_min, 1]
+    depth_factorization: bool = True
+    rel_min: float = 0.01           # relative depth of sigmoid = 1 (so depth >= rel_min * S)
+    scale_net: str = "regressor"    # regressor (shared econv5 features) | cnn (ScaleCNN) | resnet (ScaleNet)
+    scale_attention: bool = True    # self-attention block (Eq. 9-10)
+    scale_head: str = "prob"        # prob (probabilistic regression, Eq. 11) | direct | log (the scale stage: exp(fc))
+    scale_bins: int = 11            # bins linspace(0, d_max, scale_bins): 11 -> the integer bins 0..D_max of Eq. 11
+    d_max: float = 10.0             # D_max, metres
+    scale_dropout: float = 0.5
+    # Residual pose (Sec. 3.3): number of residual PoseNet blocks k (0 = Monodepth2's single PoseNet)
+    num_residual: int = 1
+    residual_zero_init: bool = True  # residual heads start at the identity pose
+    recipe: ModelRecipe = field(default_factory=ModelRecipe)
+    diagnostics: ModelDiagnostics = field(default_factory=ModelDiagnostics)
+
+
+@dataclass
+class TrainRecipe:
+    """The CPU recipe's training switches; each default is the paper's."""
+    pose_stage_steps: int = 0       # > 0: the two-stage recipe in one run: first train this many steps into
+                                    # out_dir/stage1 (same config), then start this run from its pose network
+                                    # (``init_pose_from``; max_minutes applies to each stage)
+
+
+@dataclass
+class TrainDiagnostics:
+    """Knobs of diagnostic runs (no shipped config sets them; results in mi_lib/checkpoints/README.md)."""
+    pose_lr_mult: float = 1.0       # learning rate of the pose networks relative to ``lr`` (1 = the paper)
+    warmup_steps: int = 0           # linear lr warm-up over the first N optimiser steps (0 = none, the paper)
+
+
+@_accepts_flat_names
+@dataclass
+class TrainConfig(_Section):
+    _section = "train"
+    epochs: int = 40
+    lr: float = 1e-4
+    lr_decay_epochs: tuple = (20,)  # lr x lr_decay after each listed epoch (1e-4 -> 1e-5 after 20 epochs)
+    lr_decay: float = 0.1
+    batch_size: int = 12
+    tau: float = 1e-3               # smoothness weight (Eq. 7)
+    gamma: float = 0.05             # depth consistency weight (Eq. 7)
+    consistency_frame: str = "source"  # Eq. 6 compared in the source frame (SC-SfMLearner's code) | "target" (text)
+    alpha: float = 0.85             # SSIM / L1 balance (Eq. 3)
+    min_reprojection: bool = True
+    automask: bool = True
+    max_steps: int = 0              # > 0: stop after this many optimiser steps (a budget), whatever the epochs
+    max_minutes: float = 0.0        # > 0: stop after this wall-clock budget (checkpoint saved)
+    seed: int = 0
+    device: str = "auto"            # auto | cpu | cuda
+    amp: bool = False               # autocast: float16 + loss scaler on CUDA, bfloat16 on CPU; geometry and
+                                    # losses stay float32
+    num_workers: int = 0
+    log_every: int = 20             # steps between metric-log rows
+    val_every: int = 0              # steps between validations (0: once per epoch)
+    ckpt_every: int = 200           # steps between checkpoints (out_dir/last.pt)
+    keep_every: int = 0             # > 0: also keep out_dir/step_NNNNNN.pt every this many steps
+    out_dir: str = "runs/default"
+    init_from: str = ""             # checkpoint to initialise the weights from (fine-tuning, e.g. NYUv2 -> 7-Scenes)
+    init_pose_from: str = ""        # checkpoint whose pose network (pose_net.*) starts this run; the depth starts
+                                    # fresh (the two-stage CPU recipe, mi_lib/checkpoints/README.md)
+    threads: int = 0                # torch.set_num_threads on CPU (0: leave as is)
+    recipe: TrainRecipe = field(default_factory=TrainRecipe)
+    diagnostics: TrainDiagnostics = field(default_factory=TrainDiagnostics)
+
+
+@dataclass
+class DataDiagnostics:
+    """Knobs of diagnostic runs (no shipped config sets them)."""
+    val_frames_per_scene: int = 0   # frames per val/test scene (0: frames_per_scene); keeps the test split fixed
+                                    # while the training rooms change (the upper-bound runs of the checkpoints README)
+
+
+@_accepts_flat_names
+@dataclass
+class DataConfig(_Section):
+    _section = "data"
+    name: str = "synthetic"         # synthetic | nyu | euroc | 7scenes | tum | folder
+    root: str = ""
+    height: int = 256
+    width: int = 320
+    color_aug: bool = True
+    flip: bool = True
+    # synthetic world
+    mode: str = "handheld"
+    num_scenes: int = 24
+    frames_per_scene: int = 40
+    val_scenes: int = 4
+    cache: bool = True
+    extra: dict = field(default_factory=dict)  # loader-specific keyword arguments
+    diagnostics: DataDiagnostics = field(default_factory=DataDiagnostics)
+
+
+@dataclass
+class Config:
+    model: ModelConfig = field(default_factory=ModelConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    preset: str = "full"
+
+
+_NO_DF = {"model.depth_factorization": False}
+PRESETS: dict[str, dict] = {
+    # the paper's ablation rows (Tables 2, 3): depth factorization (DF) x number of residual pose blocks
+    "monodepth2": {**_NO_DF, "model.num_residual": 0},  # MonoIndoor without DF and RP: keeps L_c (Eq. 6)
+    "monodepth2_plain": {**_NO_DF, "model.num_residual": 0, "train.gamma": 0.0},  # Monodepth2 itself: no L_c
+    "df": {"model.num_residual": 0},
+    "rp": {**_NO_DF, "model.num_residual": 1},
+    "full": {},
+    "rp2": {**_NO_DF, "model.num_residual": 2},
+    "full_rp2": {"model.num_residual": 2},
+    # scale-network designs of Table 1 (all with residual pose, as the paper)
+    "scalecnn": {"model.scale_net": "cnn"},
+    "scalenet": {"model.scale_net": "resnet"},
+    "regressor_plain": {"model.scale_attention": False, "model.scale_head": "direct"},
+    "regressor_attn": {"model.scale_head": "direct"},
+    # width option for CPU teaching, combinable: "tiny" alone is tiny full
+    "tiny": {"model.width": 16},
+}
+
+
+def _legacy_keys() -> dict:
+    """{"model.init_depth": "model.recipe.init_depth", ...}: every field of a sub-section under its flat name."""
+    out = {}
+    for section, cls in zip(SECTIONS, (ModelConfig, TrainConfig, DataConfig)):
+        for sub in dataclasses.fields(cls):
+            if sub.name in SUBSECTIONS:
+                out.update({f"{section}.{f.name}": f"{section}.{sub.name}.{f.name}"
+                            for f in dataclasses.fields(sub.default_factory)})
+    return out
+
+
+#: the flat keys of before the recipe / diagnostics split -> their keys now (the one migration table)
+LEGACY_KEYS: dict[str, str] = _legacy_keys()
+#: section -> {flat name: its sub-section}, the same table for :class:`_Section`'s attributes
+_MOVED: dict[str, dict] = {sec: {new.split(".")[2]: new.split(".")[1] for new in LEGACY_KEYS.values()
+                                 if new.startswith(f"{sec}.")} for sec in SECTIONS}
