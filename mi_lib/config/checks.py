@@ -8,6 +8,7 @@ from __future__ import annotations
 from .loading import _keys, get_key
 from .schema import SECTIONS, Config
 
+
 def _positive(v) -> bool:
     return v > 0
 

@@ -16,6 +16,7 @@ import yaml
 
 from .schema import LEGACY_KEYS, PRESETS, SECTIONS, SUBSECTIONS, Config
 
+
 def config_to_dict(cfg: Config) -> dict:
     return dataclasses.asdict(cfg)
 
