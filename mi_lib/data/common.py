@@ -82,48 +82,87 @@ def make_sample(frames: dict, K: np.ndarray, height: int, width: int, num_scales
     if 0 not in frames:
         raise ValueError(f"frames must contain the target frame id 0; got ids {sorted(frames)}")
     h0, w0 = next(iter(frames.values())).shape[:2]
-    K = np.asarray(K, dtype=np.float64)
-    if K.shape != (3, 3):
-        raise ValueError(f"K must be a 3x3 matrix; got shape {K.shape}")
-    K = K.copy()
-    K[0] *= width / w0
-    K[1] *= height / h0
-    if flip:
-        K[0, 2] = width - 1 - K[0, 2]
-    jitter = None
-    if color_aug:
-        rng = rng if rng is not None else np.random.default_rng()
-        if rng.random() < 0.5:
-            jitter = jitter_params(rng)
+    K = _output_intrinsics(K, (h0, w0), height, width, flip)
+    jitter = _draw_jitter(rng) if color_aug else None
     sample = {}
     for f, img in frames.items():
         if img.shape[:2] != (h0, w0):
             raise ValueError(f"frame {f} has size {img.shape[:2]}, expected {(h0, w0)} like the other frames")
-        img = img.astype(np.float32) / 255.0 if img.dtype == np.uint8 else img.astype(np.float32)
-        img = _resize(img, height, width)
-        if flip:
-            img = img[:, ::-1]
-        for s in range(num_scales):
-            im_s = _resize(img, height // 2 ** s, width // 2 ** s)
-            t = torch.from_numpy(np.ascontiguousarray(im_s.transpose(2, 0, 1)))
-            sample[("color", f, s)] = t
-            sample[("color_aug", f, s)] = (torch.from_numpy(np.ascontiguousarray(
-                apply_jitter(im_s, jitter).transpose(2, 0, 1))) if jitter is not None else t)
-    for s, Ks in enumerate(intrinsics_pyramid(K.astype(np.float32), num_scales)):
-        sample[("K", s)] = torch.from_numpy(Ks.astype(np.float32))
-        sample[("inv_K", s)] = torch.from_numpy(np.linalg.inv(Ks).astype(np.float32))
+        sample.update(_color_pyramid(f, img, height, width, num_scales, flip, jitter))
+    sample.update(_intrinsics_entries(K, num_scales))
     if depth_gt is not None:
-        d = _resize(np.asarray(depth_gt, dtype=np.float32), height, width, nearest=True)
-        if flip:
-            d = d[:, ::-1]
-        sample["depth_gt"] = torch.from_numpy(np.ascontiguousarray(d))[None]
+        sample["depth_gt"] = _depth_entry(depth_gt, height, width, flip)
     if poses_c2w is not None:
-        T_w_0 = np.asarray(poses_c2w[0], dtype=np.float64)
-        for f in frames:
-            if f == 0:
-                continue
-            T = np.linalg.inv(np.asarray(poses_c2w[f], dtype=np.float64)) @ T_w_0
-            if flip:
-                T = _FLIP @ T @ _FLIP
-            sample[("T_gt", f)] = torch.from_numpy(T.astype(np.float32))
+        sample.update(_relative_poses(poses_c2w, frames, flip))
     return sample
+
+
+def _output_intrinsics(K, in_hw: tuple, height: int, width: int, flip: bool) -> np.ndarray:
+    """(3, 3) intrinsics at ``in_hw`` (H0, W0), pixels -> (3, 3) float64 K of the (height, width) output: rows 0 / 1
+    scaled by width / W0 and height / H0; when ``flip``, the principal point mirrored, cx' = width - 1 - cx."""
+    K = np.asarray(K, dtype=np.float64)
+    if K.shape != (3, 3):
+        raise ValueError(f"K must be a 3x3 matrix; got shape {K.shape}")
+    K = K.copy()
+    K[0] *= width / in_hw[1]
+    K[1] *= height / in_hw[0]
+    if flip:
+        K[0, 2] = width - 1 - K[0, 2]
+    return K
+
+
+def _draw_jitter(rng: np.random.Generator | None):
+    """Colour-jitter parameters (:func:`jitter_params`) with p = 0.5, else None; ``rng`` None = a fresh unseeded one."""
+    rng = rng if rng is not None else np.random.default_rng()
+    return jitter_params(rng) if rng.random() < 0.5 else None
+
+
+def _color_pyramid(f, img: np.ndarray, height: int, width: int, num_scales: int, flip: bool, jitter) -> dict:
+    """("color", f, s) and ("color_aug", f, s) for s < num_scales: (3, H // 2**s, W // 2**s) float32 in [0, 1] from
+    the (H0, W0, 3) uint8 (/ 255) or float frame ``img``, resized to (height, width) first, then mirrored when
+    ``flip``. "color_aug" is the jittered copy, or the very same tensor as "color" when ``jitter`` is None."""
+    img = img.astype(np.float32) / 255.0 if img.dtype == np.uint8 else img.astype(np.float32)
+    img = _resize(img, height, width)
+    if flip:
+        img = img[:, ::-1]
+    out = {}
+    for s in range(num_scales):
+        im_s = _resize(img, height // 2 ** s, width // 2 ** s)
+        t = torch.from_numpy(np.ascontiguousarray(im_s.transpose(2, 0, 1)))
+        out[("color", f, s)] = t
+        out[("color_aug", f, s)] = (torch.from_numpy(np.ascontiguousarray(
+            apply_jitter(im_s, jitter).transpose(2, 0, 1))) if jitter is not None else t)
+    return out
+
+
+def _intrinsics_entries(K: np.ndarray, num_scales: int) -> dict:
+    """("K", s) and ("inv_K", s): (4, 4) float32 intrinsics of pyramid level s (size / 2**s) and their inverses."""
+    out = {}
+    for s, Ks in enumerate(intrinsics_pyramid(K.astype(np.float32), num_scales)):
+        out[("K", s)] = torch.from_numpy(Ks.astype(np.float32))
+        out[("inv_K", s)] = torch.from_numpy(np.linalg.inv(Ks).astype(np.float32))
+    return out
+
+
+def _depth_entry(depth_gt, height: int, width: int, flip: bool) -> torch.Tensor:
+    """(H0, W0) depth in metres (0 = invalid) -> (1, height, width) float32 by nearest neighbour, mirrored when
+    ``flip``."""
+    d = _resize(np.asarray(depth_gt, dtype=np.float32), height, width, nearest=True)
+    if flip:
+        d = d[:, ::-1]
+    return torch.from_numpy(np.ascontiguousarray(d))[None]
+
+
+def _relative_poses(poses_c2w: dict, frames: dict, flip: bool) -> dict:
+    """("T_gt", f) for every source frame f != 0: (4, 4) float32 T_src_tgt = inv(T_w_f) @ T_w_0 from the (4, 4)
+    camera-to-world ``poses_c2w``; F T F with F = diag(-1, 1, 1, 1) when ``flip`` (the mirrored world)."""
+    T_w_0 = np.asarray(poses_c2w[0], dtype=np.float64)
+    out = {}
+    for f in frames:
+        if f == 0:
+            continue
+        T = np.linalg.inv(np.asarray(poses_c2w[f], dtype=np.float64)) @ T_w_0
+        if flip:
+            T = _FLIP @ T @ _FLIP
+        out[("T_gt", f)] = torch.from_numpy(T.astype(np.float32))
+    return out

@@ -202,74 +202,114 @@ def render_torch(scene: Scene, pose_c2w, K, height: int, width: int, exposure: f
 
 @torch.no_grad()
 def _render(scene: Scene, pose_c2w, K, height: int, width: int, exposure: float, device) -> dict:
+    """:func:`render_torch` without the thread limit: cast the rays, find each one's first surface, shade it."""
+    K, R, o = _check_view(K, pose_c2w, height, width)
+    c = _scene_tensors(scene, device)
+    ot = torch.tensor(o, dtype=torch.float32, device=device)
+    d = _world_rays(K, R, height, width, device)  # (P, 3)
+    inv = 1.0 / d
+    t, axis, surf = _hit_room(c, ot, d, inv)
+    vis = _visible_boxes(c, R, o, K, height, width)
+    if len(vis):
+        _hit_furniture(c, vis, _box_rows(c, vis, R, o, K, height), ot, d, inv, width, t, axis, surf)
+    valid = torch.isfinite(t) & (t > 0)
+    p = ot + t[:, None] * d  # (P, 3) world hit points
+    d_ax = d.gather(1, axis[:, None])[:, 0]  # (P,) ray direction along the hit face's normal axis
+    albedo = _albedo(c, p, surf, axis, _footprint(d, d_ax, t, K))
+    rgb = (albedo * (_shade(c, p, axis, d_ax, scene.ambient) * exposure)[:, None]).clamp(0, 1)
+    depth = torch.where(valid, t, torch.zeros_like(t))
+    return {"rgb": rgb.view(height, width, 3), "depth": depth.view(height, width),
+            "valid": valid.view(height, width), "surface": surf.view(height, width)}
+
+
+def _check_view(K, pose_c2w, height: int, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Validated float64 (3, 3) K, (3, 3) R_wc and (3,) camera centre o (world metres) of a (4, 4) camera-to-world
+    pose, for a positive (height, width)."""
     K = np.asarray(K, dtype=np.float64)[:3, :3]
     T = np.asarray(pose_c2w, dtype=np.float64)
     if T.shape != (4, 4):
         raise ValueError(f"pose_c2w must be a 4x4 camera-to-world matrix; got shape {T.shape}")
     if height <= 0 or width <= 0:
         raise ValueError(f"image size must be positive; got height={height}, width={width}")
-    c = _scene_tensors(scene, device)
-    R, o = T[:3, :3], T[:3, 3]
-    Rt = torch.tensor(R, dtype=torch.float32, device=device)
-    ot = torch.tensor(o, dtype=torch.float32, device=device)
-    d = _camera_rays(K, height, width, device) @ Rt.T  # (P, 3) world directions, unit camera-z
-    d = torch.where(d.abs() < 1e-9, torch.full_like(d, 1e-9), d)
-    inv = 1.0 / d
-    pos = d > 0
+    return K, T[:3, :3], T[:3, 3]
 
-    # room: the exit face (camera is inside the box [0, L])
+
+def _world_rays(K: np.ndarray, R: np.ndarray, height: int, width: int, device) -> torch.Tensor:
+    """(P, 3) float32 world-frame ray directions ``R_wc K^-1 [u, v, 1]^T`` (unit camera-z, so the ray parameter of a
+    hit is its z-depth), row-major pixels; components under 1e-9 in magnitude set to 1e-9 (finite inverses)."""
+    Rt = torch.tensor(R, dtype=torch.float32, device=device)
+    d = _camera_rays(K, height, width, device) @ Rt.T
+    return torch.where(d.abs() < 1e-9, torch.full_like(d, 1e-9), d)
+
+
+def _hit_room(c: dict, ot: torch.Tensor, d: torch.Tensor, inv: torch.Tensor):
+    """Exit face of the room box [0, L] (the camera ``ot`` is inside) along the (P, 3) rays ``d`` (``inv`` = 1 / d):
+    (P,) float32 ray parameter (z-depth, metres), (P,) long normal axis 0..2 and (P,) long room surface 0..5."""
+    pos = d > 0
     t_ax = (torch.where(pos, c["size"], torch.zeros_like(d)) - ot) * inv  # (P, 3)
     t, axis = t_ax.min(1)  # (P,)
     surf = 2 * axis + pos.gather(1, axis[:, None])[:, 0].long()
+    return t, axis, surf
 
-    # furniture: slab test against all boxes in the frustum at once
-    vis = _visible_boxes(c, R, o, K, height, width)
-    if len(vis):
-        vis_t = torch.from_numpy(vis).to(device)
-        lo_o, hi_o = c["lo"].index_select(0, vis_t) - ot, c["hi"].index_select(0, vis_t) - ot  # (N, 3)
-        tbox, ib = _nearest_box(lo_o, hi_o, inv, _box_rows(c, vis, R, o, K, height), width)  # (P,)
-        box = tbox < t
-        if bool(box.any()):
-            pix = torch.nonzero(box)[:, 0]
-            ibw = ib.index_select(0, pix)
-            inv_b = inv.index_select(0, pix)
-            tw1 = lo_o.index_select(0, ibw) * inv_b  # (Pb, 3) the winner's slab entries
-            tw2 = hi_o.index_select(0, ibw) * inv_b
-            ax_b = torch.minimum(tw1, tw2).argmax(1)  # (Pb,) entry axis
-            side = (d.index_select(0, pix).gather(1, ax_b[:, None])[:, 0] < 0).long()  # enters the high face
-            t[pix] = tbox.index_select(0, pix)
-            axis[pix] = ax_b
-            surf[pix] = 6 + 6 * vis_t.index_select(0, ibw) + 2 * ax_b + side
 
-    valid = torch.isfinite(t) & (t > 0)
-    p = ot + t[:, None] * d  # (P, 3) world hit points
+def _hit_furniture(c: dict, vis: np.ndarray, rows: np.ndarray, ot: torch.Tensor, d: torch.Tensor, inv: torch.Tensor,
+                   width: int, t: torch.Tensor, axis: torch.Tensor, surf: torch.Tensor) -> None:
+    """Slab test of the (P, 3) rays against the boxes ``vis`` (in the frustum; image ``rows`` from
+    :func:`_box_rows`) at once; where a box is nearer than the room, overwrite the (P,) ``t`` (z-depth, metres),
+    ``axis`` (entry face's normal axis) and ``surf`` (surface id 6 + 6 i + 2 axis + side) in place."""
+    vis_t = torch.from_numpy(vis).to(d.device)
+    lo_o, hi_o = c["lo"].index_select(0, vis_t) - ot, c["hi"].index_select(0, vis_t) - ot  # (N, 3)
+    tbox, ib = _nearest_box(lo_o, hi_o, inv, rows, width)  # (P,)
+    box = tbox < t
+    if not bool(box.any()):
+        return
+    pix = torch.nonzero(box)[:, 0]
+    ibw = ib.index_select(0, pix)
+    inv_b = inv.index_select(0, pix)
+    tw1 = lo_o.index_select(0, ibw) * inv_b  # (Pb, 3) the winner's slab entries
+    tw2 = hi_o.index_select(0, ibw) * inv_b
+    ax_b = torch.minimum(tw1, tw2).argmax(1)  # (Pb,) entry axis
+    side = (d.index_select(0, pix).gather(1, ax_b[:, None])[:, 0] < 0).long()  # enters the high face
+    t[pix] = tbox.index_select(0, pix)
+    axis[pix] = ax_b
+    surf[pix] = 6 + 6 * vis_t.index_select(0, ibw) + 2 * ax_b + side
+
+
+def _footprint(d: torch.Tensor, d_ax: torch.Tensor, t: torch.Tensor, K: np.ndarray) -> torch.Tensor:
+    """(P,) metres per pixel on the surface at ray parameter ``t``: the pixel's width at that distance over the
+    square root of the incidence cosine (|d_ax| / |d|, at least 0.1)."""
+    dnorm = d.norm(dim=1)
+    cos = (d_ax.abs() / dnorm).clamp_min(0.1)
+    return t * dnorm / math.sqrt(K[0, 0] * K[1, 1]) / cos.sqrt()
+
+
+def _albedo(c: dict, p: torch.Tensor, surf: torch.Tensor, axis: torch.Tensor, footprint: torch.Tensor) -> torch.Tensor:
+    """(P, 3) tinted albedo at the (P, 3) world hit points ``p`` of surfaces ``surf``: the surface's texture at its
+    in-plane coordinates (repeats = metres * su + ou), trilinear between the two mip levels around
+    log2(``footprint`` (metres / pixel) over the texel size) + LOD_BIAS."""
     S = c["surf"].index_select(0, surf)  # (P, 8)
     mat = c["mat"].index_select(0, surf)
     pc = p.gather(1, c["uv_axes"].index_select(0, axis))  # (P, 2) in-plane coordinates, metres
     u = pc[:, 0] * S[:, 1] + S[:, 3]
     v = -(pc[:, 1] * S[:, 2] + S[:, 4])  # texture rows run downwards
-    # mip level from the pixel footprint on the surface (metres per pixel) over the texel size
-    dnorm = d.norm(dim=1)
-    d_ax = d.gather(1, axis[:, None])[:, 0]
-    cos = (d_ax.abs() / dnorm).clamp_min(0.1)
-    footprint = t * dnorm / math.sqrt(K[0, 0] * K[1, 1]) / cos.sqrt()
     lod = (torch.log2(footprint * (S[:, 1] * S[:, 2]).sqrt() * c["T"]) + LOD_BIAS).clamp(0, c["levels"] - 1)
     l0 = lod.floor().long()
     wl = (lod - l0)[:, None]
     l1 = (l0 + 1).clamp_max(c["levels"] - 1)
     albedo = _sample(c, mat, l0, u, v) * (1 - wl) + _sample(c, mat, l1, u, v) * wl
-    albedo = albedo * S[:, 5:8]
-    # Lambertian shading: normal = -sign(d_axis) e_axis, faces the camera
+    return albedo * S[:, 5:8]
+
+
+def _shade(c: dict, p: torch.Tensor, axis: torch.Tensor, d_ax: torch.Tensor, ambient: float) -> torch.Tensor:
+    """(P,) Lambertian shade ``ambient + (1 - ambient) * sum_l P_l max(0, n.l) / (1 + d_l^2 / r0^2)`` at the (P, 3)
+    hit points, normal n = -sign(d_ax) e_axis (facing the camera); l is the unit vector to light l, d_l its
+    distance in metres."""
     sgn = -torch.sign(d_ax)
     Lw = c["lights"]  # (NL, 3)
     d2 = ((p * p).sum(1, keepdim=True) - 2 * p @ Lw.T + (Lw * Lw).sum(1)[None]).clamp_min(1e-6)  # (P, NL)
     n_l = sgn[:, None] * (c["lightsT"].index_select(0, axis) - p.gather(1, axis[:, None]))  # (P, NL) n . (light - p)
     irr = ((n_l.clamp_min(0) * d2.rsqrt() / (1 + d2 * (1 / _LIGHT_R0 ** 2))) @ c["power"])  # (P,)
-    shade = scene.ambient + (1 - scene.ambient) * irr
-    rgb = (albedo * (shade * exposure)[:, None]).clamp(0, 1)
-    depth = torch.where(valid, t, torch.zeros_like(t))
-    return {"rgb": rgb.view(height, width, 3), "depth": depth.view(height, width),
-            "valid": valid.view(height, width), "surface": surf.view(height, width)}
+    return ambient + (1 - ambient) * irr
 
 
 def render_frame(scene: Scene, pose_c2w, K=None, height: int = 96, width: int = 128, exposure: float = 1.0,

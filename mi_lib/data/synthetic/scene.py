@@ -173,7 +173,27 @@ def make_scene(seed: int, t: float | None = None, name: str | None = None) -> Sc
     Returns:
         :class:`Scene`.
     """
-    rng = np.random.default_rng(int(seed))
+    rng = np.random.default_rng(int(seed))  # every step below draws from it, in this order
+    t, L = _room_size(rng, t)
+    band = float(np.clip(0.12 * min(L[0], L[1]) + 0.2, 0.45, 1.5))  # depth of the wall-furniture band, metres
+    clearing = np.array([[band, band], [L[0] - band, L[1] - band]])
+    b = _Builder(rng)
+    room_mats, mats = _materials(b, rng)
+    room_rows = _room_rows(b, room_mats)
+    _wall_furniture(b, rng, L, band, mats)
+    _posters(b, rng, L)
+    lane_y = _islands(b, rng, L, clearing, mats)
+    lights, power = _lights(rng, L)
+    surfaces = np.array(room_rows + b.surf, dtype=np.float64)
+    return Scene(name=name or f"scene-{seed}", seed=int(seed), t=t, size=L,
+                 box_lo=np.array(b.lo).reshape(-1, 3), box_hi=np.array(b.hi).reshape(-1, 3), kinds=b.kinds,
+                 surfaces=surfaces, textures=b.textures, lights=lights, light_power=power,
+                 ambient=float(rng.uniform(0.3, 0.4)), clearing=clearing, lane_y=lane_y)
+
+
+def _room_size(rng, t: float | None) -> tuple[float, np.ndarray]:
+    """Jittered size parameter t in [0, 1] (drawn when None) and the (3,) room extents (Lx, Ly, Lz) in metres:
+    log-interpolated from SMALL_ROOM to LARGE_ROOM (height linearly), aspect jittered, Lx >= Ly."""
     t = float(rng.random() if t is None else t)
     if not 0.0 <= t <= 1.0:
         raise ValueError(f"room-size parameter t must be in [0, 1]; got {t}")
@@ -184,11 +204,12 @@ def make_scene(seed: int, t: float | None = None, name: str | None = None) -> Sc
     Lz = sz + (bz - sz) * t + rng.uniform(-0.05, 0.1)
     if Ly > Lx:
         Lx, Ly = Ly, Lx
-    L = np.array([Lx, Ly, Lz])
-    band = float(np.clip(0.12 * min(Lx, Ly) + 0.2, 0.45, 1.5))
-    clearing = np.array([[band, band], [Lx - band, Ly - band]])
+    return t, np.array([Lx, Ly, Lz])
 
-    b = _Builder(rng)
+
+def _materials(b: _Builder, rng) -> tuple[list, dict]:
+    """Draw the room's materials into ``b``: (6,) material indices of the room faces (walls x = 0 / Lx, y = 0 / Ly,
+    floor, ceiling) and {"furniture": 3 indices, "pillar": index}. Texture repeats are in metres."""
     wall_kinds = ["plaster" if rng.random() < 0.2 else rng.choice(["paint", "brick", "tiles", "concrete", "paint"])
                   for _ in range(4)]
     reps = {"plaster": 2.0, "paint": rng.uniform(0.8, 2.0), "brick": rng.uniform(1.0, 1.6),
@@ -203,12 +224,21 @@ def make_scene(seed: int, t: float | None = None, name: str | None = None) -> Sc
                                                                       "wood"], 3, replace=False)]}
     pillar_kind = rng.choice(["concrete", "brick", "paint"])
     mats["pillar"] = b.material(pillar_kind, reps[pillar_kind])
-    room_rows = []
-    for f in range(6):
-        mat = [wall_mats[0], wall_mats[1], wall_mats[2], wall_mats[3], floor_mat, ceil_mat][f]
-        room_rows.extend(b.face_rows(mat)[f:f + 1])
+    return [*wall_mats, floor_mat, ceil_mat], mats
 
-    # furniture along the walls, inside the band outside the clearing
+
+def _room_rows(b: _Builder, room_mats: list) -> list:
+    """The 6 surface rows of the room faces f = 0..5 (module docstring), face f in material ``room_mats[f]``. Each
+    face draws a full 6-row set and keeps row f (the random stream the shipped scenes were made with)."""
+    rows = []
+    for f in range(6):
+        rows.extend(b.face_rows(room_mats[f])[f:f + 1])
+    return rows
+
+
+def _wall_furniture(b: _Builder, rng, L: np.ndarray, band: float, mats: dict) -> None:
+    """Cabinets, shelves and tables along the 4 walls, inside the ``band`` (metres) outside the clearing: gaps and
+    widths (metres) drawn along each wall, 80 % of the slots filled."""
     for wall in range(4):
         along, _, _, _ = _wall_frame(wall, L)
         s = rng.uniform(0.0, 0.6)
@@ -218,7 +248,10 @@ def make_scene(seed: int, t: float | None = None, name: str | None = None) -> Sc
             if rng.random() < 0.8 and width > 0.3:
                 _wall_object(b, rng, wall, L, band, s, s + width, mats)
             s += width + rng.uniform(0.2, 0.6) * (1 + 0.3 * end)
-    # posters on the walls (thin boxes, texture fitted once)
+
+
+def _posters(b: _Builder, rng, L: np.ndarray) -> None:
+    """2 to 5 posters on the walls: 2 cm thick boxes 0.3-1.2 m wide, from 0.9 m up, texture fitted once."""
     for _ in range(int(rng.integers(2, 6))):
         wall = int(rng.integers(4))
         along, normal, w0, sign = _wall_frame(wall, L)
@@ -231,34 +264,39 @@ def make_scene(seed: int, t: float | None = None, name: str | None = None) -> Sc
         lo[normal], hi[normal] = sorted((w0, w0 + sign * 0.02))
         lo[2], hi[2] = z0, z0 + ph
         b.box(lo, hi, "poster", b.material("poster", 1.0), fit=True)
-    # free-standing pillars and tables in large clearings, away from the driving lane
+
+
+def _islands(b: _Builder, rng, L: np.ndarray, clearing: np.ndarray, mats: dict) -> float:
+    """The driving lane's y (metres, 40-60 % across the (2, 2) ``clearing``), then free-standing pillars and tables
+    in clearings at least 3 m wide, 0.8 m inside the clearing and more than 0.9 m beside the lane. Returns lane_y."""
     cw = clearing[1] - clearing[0]
     lane_y = float(clearing[0, 1] + cw[1] * rng.uniform(0.4, 0.6))
-    if min(cw) >= 3.0:
-        n_islands = int(rng.integers(1, 2 + int(cw[0] * cw[1] / 12)))
-        for _ in range(n_islands):
-            kind = "pillar" if rng.random() < 0.6 else "table"
-            hx, hy = (rng.uniform(0.15, 0.35),) * 2 if kind == "pillar" else rng.uniform([0.4, 0.3], [0.8, 0.5])
-            for _try in range(20):
-                cx = rng.uniform(clearing[0, 0] + 0.8 + hx, clearing[1, 0] - 0.8 - hx)
-                cy = rng.uniform(clearing[0, 1] + 0.8 + hy, clearing[1, 1] - 0.8 - hy)
-                if abs(cy - lane_y) > hy + 0.9:
-                    break
-            else:
-                continue
-            if kind == "pillar":
-                b.box([cx - hx, cy - hy, 0.0], [cx + hx, cy + hy, L[2]], "pillar", mats["pillar"])
-            else:
-                _table(b, rng, 0, 1, 0.0, 1, cx - hx, cx + hx, cy - hy, cy + hy, mats)
+    if min(cw) < 3.0:
+        return lane_y
+    for _ in range(int(rng.integers(1, 2 + int(cw[0] * cw[1] / 12)))):
+        kind = "pillar" if rng.random() < 0.6 else "table"
+        hx, hy = (rng.uniform(0.15, 0.35),) * 2 if kind == "pillar" else rng.uniform([0.4, 0.3], [0.8, 0.5])
+        for _try in range(20):
+            cx = rng.uniform(clearing[0, 0] + 0.8 + hx, clearing[1, 0] - 0.8 - hx)
+            cy = rng.uniform(clearing[0, 1] + 0.8 + hy, clearing[1, 1] - 0.8 - hy)
+            if abs(cy - lane_y) > hy + 0.9:
+                break
+        else:
+            continue  # no place off the lane: this island is left out
+        if kind == "pillar":
+            b.box([cx - hx, cy - hy, 0.0], [cx + hx, cy + hy, L[2]], "pillar", mats["pillar"])
+        else:
+            _table(b, rng, 0, 1, 0.0, 1, cx - hx, cx + hx, cy - hy, cy + hy, mats)
+    return lane_y
 
+
+def _lights(rng, L: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(NL, 3) point lights 0.25 m under the ceiling, metres, and their (NL,) powers in [0.8, 1.2]: n = one per
+    15 m^2 of floor (1 to 6), on a gx x gy grid (gx * gy >= n) following the room's aspect, jittered by +-0.2 m."""
+    Lx, Ly, Lz = L
     n_lights = int(np.clip(round(Lx * Ly / 15), 1, 6))
     gx = max(1, int(round(np.sqrt(n_lights * Lx / Ly))))
     gy = max(1, int(np.ceil(n_lights / gx)))
     xs, ys = (np.arange(gx) + 0.5) / gx * Lx, (np.arange(gy) + 0.5) / gy * Ly
     lights = np.array([[x + rng.uniform(-0.2, 0.2), y + rng.uniform(-0.2, 0.2), Lz - 0.25] for x in xs for y in ys])
-    power = rng.uniform(0.8, 1.2, len(lights))
-    surfaces = np.array(room_rows + b.surf, dtype=np.float64)
-    return Scene(name=name or f"scene-{seed}", seed=int(seed), t=t, size=L,
-                 box_lo=np.array(b.lo).reshape(-1, 3), box_hi=np.array(b.hi).reshape(-1, 3), kinds=b.kinds,
-                 surfaces=surfaces, textures=b.textures, lights=lights, light_power=power,
-                 ambient=float(rng.uniform(0.3, 0.4)), clearing=clearing, lane_y=lane_y)
+    return lights, rng.uniform(0.8, 1.2, len(lights))
