@@ -22,10 +22,13 @@ demo: $(STAMP)
 ## installs chromium where it can), then the notebooks under nbval as a user's clone sees them (the newcomer check).
 ## JOBS pytest-xdist workers (2: this machine's cores; JOBS=0 runs in one process). One torch/OpenMP thread per
 ## process: the tests and notebooks set it themselves, OMP_NUM_THREADS=1 covers the CLIs the tests start.
+## --dist load: each test goes to the next free worker (a worker that runs browser tests starts its own JupyterLab
+## and Chromium). Measured on the 2-core CPU: 10.6 min with -n 2, 11.6 with -n 3, 11.6-12.7 with the browser test
+## pinned to one worker (--dist loadgroup), about 22 in one process.
 JOBS ?= 2
 XDIST = $(if $(filter 0,$(JOBS)),,-n $(JOBS))
 test: $(STAMP) browser
-	OMP_NUM_THREADS=1 $(PY) -m pytest -q -p no:cacheprovider $(XDIST) --dist loadgroup tests
+	OMP_NUM_THREADS=1 $(PY) -m pytest -q -p no:cacheprovider $(XDIST) --dist load tests
 	$(MAKE) --no-print-directory test-newcomer
 
 ## the notebooks under nbval in place (the repository's copy, the shared folder visible): what `make notebooks` wrote
@@ -44,11 +47,11 @@ test-newcomer: $(STAMP)
 	    "$$d/clone/notebooks"
 
 unit: $(STAMP)
-	$(PY) -m pytest -q $(XDIST) --dist loadgroup tests
+	$(PY) -m pytest -q $(XDIST) --dist load tests
 
 ## the quick tier: every unit test not marked slow (tests/conftest.py lists the slow ones); make test runs all
 unit-fast: $(STAMP)
-	$(PY) -m pytest -q -p no:cacheprovider $(XDIST) --dist loadgroup -m "not slow" tests
+	$(PY) -m pytest -q -p no:cacheprovider $(XDIST) --dist load -m "not slow" tests
 
 ## JupyterLab on the course notebooks; --allow-root: it runs in a root container too (a no-op for other users).
 ## Extra options: make lab LAB_ARGS="--no-browser --port 8890"

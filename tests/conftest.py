@@ -47,5 +47,3 @@ def pytest_collection_modifyitems(config, items):
         name = getattr(item, "originalname", None) or item.name
         if item.path.name in _SLOW_MODULES or name in _SLOW_TESTS or item.path.suffix == ".ipynb":
             item.add_marker(pytest.mark.slow)
-        if item.path.name == "test_browser.py":  # one worker, one JupyterLab and one Chromium (`make test` runs -n 2)
-            item.add_marker(pytest.mark.xdist_group("browser"))

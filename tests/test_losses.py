@@ -5,7 +5,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from mi_lib import geometry, losses
+from mi_lib import losses
 
 C1, C2 = 0.01 ** 2, 0.03 ** 2
 
