@@ -12,7 +12,7 @@ import torch
 
 from mi_lib.data.sevenscenes import SYNTHETIC_INCOMPLETE
 from mi_lib.data.synthetic import SyntheticDataset, write_sequences
-from mi_lib.data.synthetic import render
+from mi_lib.data.synthetic import raycast, render
 from mi_lib.data.synthetic import writer
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -25,7 +25,7 @@ def _rays(ds, i, k):
     R, o = T[:3, :3], T[:3, 3]
     d = render._camera_rays(ds.K, ds.height, ds.width, "cpu") @ torch.tensor(R, dtype=torch.float32).T
     inv = 1.0 / torch.where(d.abs() < 1e-9, torch.full_like(d, 1e-9), d)
-    vis = render._visible_boxes(c, R, o, ds.K, ds.height, ds.width)
+    vis = raycast.visible_boxes(c, R, o, ds.K, ds.height, ds.width)
     ot = torch.tensor(o, dtype=torch.float32)
     vis_t = torch.from_numpy(vis)
     return c, vis, R, o, c["lo"].index_select(0, vis_t) - ot, c["hi"].index_select(0, vis_t) - ot, inv
@@ -38,9 +38,9 @@ def test_banded_box_test_equals_one_test_against_every_box(mode):
     for i in range(3):
         for k in range(0, 6, 2):
             c, vis, R, o, lo_o, hi_o, inv = _rays(ds, i, k)
-            rows = render._box_rows(c, vis, R, o, ds.K, ds.height)
-            t_all, i_all = render._slab_nearest(lo_o, hi_o, inv.T.contiguous())  # the oracle: no culling
-            t_band, i_band = render._nearest_box(lo_o, hi_o, inv, rows, ds.width)
+            rows = raycast.box_rows(c, vis, R, o, ds.K, ds.height)
+            t_all, i_all = raycast.slab_nearest(lo_o, hi_o, inv.T.contiguous())  # the oracle: no culling
+            t_band, i_band = raycast.nearest_box(lo_o, hi_o, inv, rows, ds.width)
             hit = torch.isfinite(t_all)
             assert hit.any() and torch.equal(t_band, t_all) and torch.equal(i_band[hit], i_all[hit])
             tested += len(vis)
@@ -53,9 +53,9 @@ def test_box_rows_cover_every_pixel_a_box_is_hit_at():
     for i in range(2):
         for k in range(4):
             c, vis, R, o, lo_o, hi_o, inv = _rays(ds, i, k)
-            rows = render._box_rows(c, vis, R, o, ds.K, ds.height)
+            rows = raycast.box_rows(c, vis, R, o, ds.K, ds.height)
             for j in range(len(vis)):  # each box alone: the rows where it is hit lie inside its band rows
-                t, _ = render._slab_nearest(lo_o[j:j + 1], hi_o[j:j + 1], inv.T.contiguous())
+                t, _ = raycast.slab_nearest(lo_o[j:j + 1], hi_o[j:j + 1], inv.T.contiguous())
                 hit_rows = np.nonzero(torch.isfinite(t).view(ds.height, ds.width).any(1).numpy())[0]
                 assert not len(hit_rows) or rows[j, 0] <= hit_rows.min() and hit_rows.max() < rows[j, 1]
 

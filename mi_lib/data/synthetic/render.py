@@ -10,19 +10,22 @@ and with all furniture boxes in the view frustum at once (slab test on (N, P) te
 the surface point only, so it is view independent (brightness constancy holds up to the per-frame exposure gain).
 Albedo comes from the scene's textures by trilinear mip-mapped lookup (level from the pixel footprint on the surface,
 plus ``LOD_BIAS``), so the images look alike at every resolution and carry no aliasing.
+
+The ray-box tests live in :mod:`.raycast`, the texture lookup and shading in :mod:`.shading`; this module casts the
+rays, calls them in order (:func:`_render`) and returns the frame.
 """
 from __future__ import annotations
 
 import contextlib
-import math
 import time
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from ...geometry import scale_intrinsics
+from .raycast import box_rows, hit_furniture, hit_room, visible_boxes
 from .scene import Scene
+from .shading import LIGHT_R0, surface_albedo, pixel_footprint, lambert_shade
 from .textures import build_atlas_2d
 
 __all__ = ["NYU_K", "BASE_SIZE", "default_intrinsics", "render_frame", "render_torch", "bench_render"]
@@ -31,12 +34,6 @@ __all__ = ["NYU_K", "BASE_SIZE", "default_intrinsics", "render_frame", "render_t
 NYU_K = np.array([[518.9, 0.0, 320.0], [0.0, 518.9, 240.0], [0.0, 0.0, 1.0]])
 BASE_SIZE = (480, 640)  # (H, W) NYU_K refers to
 _UV_AXES = torch.tensor([[1, 2], [0, 2], [0, 1]])
-_LIGHT_R0 = 2.0
-#: mip level bias: +1 level (2x wider texture filter) stands in for lens / sensor blur; it keeps near-Nyquist texture
-#: content, which no bilinear warp can reproduce, low (warp residual ~0.1x the unwarped error instead of ~0.2x)
-LOD_BIAS = 1.0
-#: image rows per band of the box test: each band tests only the boxes whose projection reaches its rows
-BAND_ROWS = 16
 _RAY_CACHE: dict = {}
 
 
@@ -60,7 +57,7 @@ def _scene_tensors(scene: Scene, device) -> dict:
         floor = torch.tensor(np.stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)], 1), **f32)
         vec = lights[:, None] - floor[None]  # (NL, G, 3)
         d2 = (vec ** 2).sum(-1)
-        irr = (power[:, None] * vec[..., 2] / d2.sqrt() / (1 + d2 / _LIGHT_R0 ** 2)).sum(0)
+        irr = (power[:, None] * vec[..., 2] / d2.sqrt() / (1 + d2 / LIGHT_R0 ** 2)).sum(0)
         c = dict(atlas2d=torch.from_numpy(atlas2d).permute(2, 0, 1)[None].contiguous().to(device),
                  tile_org=torch.from_numpy(tile_org.reshape(-1, 2)).float().to(device),
                  tile_size=torch.tensor([float(scene.textures[0].shape[0] >> l) for l in range(levels)], **f32),
@@ -86,86 +83,6 @@ def _camera_rays(K: np.ndarray, height: int, width: int, device) -> torch.Tensor
             _RAY_CACHE.clear()
         _RAY_CACHE[key] = rays
     return rays
-
-
-def _visible_boxes(c: dict, R: np.ndarray, o: np.ndarray, K: np.ndarray, height: int, width: int) -> np.ndarray:
-    """Indices of boxes that may intersect the view frustum (all 8 corners outside one side plane -> culled)."""
-    lo, hi = c["lo64"], c["hi64"]
-    if len(lo) == 0:
-        return np.zeros(0, dtype=np.int64)
-    sel = np.array([[(i >> k) & 1 for k in range(3)] for i in range(8)], dtype=float)  # (8, 3)
-    corners = lo[:, None] + sel[None] * (hi - lo)[:, None]  # (N, 8, 3) world
-    cam = (corners - o) @ R  # (N, 8, 3) camera frame (R = R_wc)
-    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
-    planes = np.array([[fx, 0, cx + 0.5], [-fx, 0, width - 0.5 - cx], [0, fy, cy + 0.5],
-                       [0, -fy, height - 0.5 - cy], [0, 0, 1.0]])  # inward normals of the view cone
-    outside = (cam @ planes.T < -1e-6).all(axis=1).any(axis=1)  # (N,)
-    return np.nonzero(~outside)[0]
-
-
-def _box_rows(c: dict, vis: np.ndarray, R: np.ndarray, o: np.ndarray, K: np.ndarray, height: int) -> np.ndarray:
-    """(N, 2) int rows [first, last + 1) of the image that boxes ``vis`` may cover: the rows of their 8 projected
-    corners, 1 row of margin; all rows for a box with a corner not in front of the camera (its projection is then
-    not bounded by the corners')."""
-    lo, hi = c["lo64"][vis], c["hi64"][vis]
-    sel = np.array([[(i >> k) & 1 for k in range(3)] for i in range(8)], dtype=float)  # (8, 3)
-    cam = (lo[:, None] + sel[None] * (hi - lo)[:, None] - o) @ R  # (N, 8, 3) camera frame (R = R_wc)
-    z = cam[..., 2]
-    front = (z > 1e-6).all(axis=1)
-    v = K[1, 1] * cam[..., 1] / np.where(front[:, None], z, 1.0) + K[1, 2]  # (N, 8) pixel rows of the corners
-    first = np.where(front, np.floor(v.min(axis=1)) - 1, 0).clip(0, height)
-    last = np.where(front, np.ceil(v.max(axis=1)) + 2, height).clip(0, height)
-    return np.stack([first, last], 1).astype(np.int64)
-
-
-def _slab_nearest(lo_o: torch.Tensor, hi_o: torch.Tensor, invT: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Slab test of (N, 3) boxes (corners relative to the camera centre) against (3, P) inverse ray directions ->
-    (P,) distance to the nearest box entry (inf: none in front) and (P,) its index in 0..N-1 (the first on a tie)."""
-    tnear = tfar = None
-    for a in range(3):  # one axis at a time on (N, P) tensors
-        t1 = torch.outer(lo_o[:, a], invT[a])  # (N, P)
-        t2 = torch.outer(hi_o[:, a], invT[a])
-        near, far = torch.minimum(t1, t2), torch.maximum(t1, t2)
-        tnear = near if tnear is None else torch.maximum(tnear, near, out=tnear)
-        tfar = far if tfar is None else torch.minimum(tfar, far, out=tfar)
-    miss = (tnear > tfar) | (tnear <= 1e-4)
-    return tnear.masked_fill_(miss, math.inf).min(0)
-
-
-def _nearest_box(lo_o: torch.Tensor, hi_o: torch.Tensor, inv: torch.Tensor, rows: np.ndarray,
-                 width: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """:func:`_slab_nearest` over the (P, 3) rays of a row-major image ``width`` wide, band by band of
-    ``BAND_ROWS`` rows, each band against only the boxes whose ``rows`` (from :func:`_box_rows`) reach it. A box
-    left out cannot be hit in that band, so distances and indices are those of one test against all boxes."""
-    P = inv.shape[0]
-    invT = inv.T.contiguous()  # (3, P)
-    tbox = torch.full((P,), math.inf, dtype=inv.dtype, device=inv.device)
-    ib = torch.zeros(P, dtype=torch.long, device=inv.device)
-    for r0 in range(0, P // width, BAND_ROWS):
-        r1 = r0 + BAND_ROWS
-        sel = np.nonzero((rows[:, 0] < r1) & (rows[:, 1] > r0))[0]  # ascending: a tie keeps the first box
-        if len(sel):
-            band = slice(r0 * width, r1 * width)
-            sel_t = torch.from_numpy(sel).to(inv.device)
-            tbox[band], i = _slab_nearest(lo_o.index_select(0, sel_t), hi_o.index_select(0, sel_t), invT[:, band])
-            ib[band] = sel_t.index_select(0, i)
-    return tbox, ib
-
-
-def _sample(c, mat, level, u, v):
-    """Bilinear, wrapping texture lookup at mip ``level`` (P,) long; u, v (P,) in texture repeats -> (P, 3).
-
-    One ``grid_sample`` over the 2-D atlas: each tile carries a 1-texel wrapped border, so the 4 bilinear taps of a
-    wrapped coordinate in [0, T_l) never leave their tile.
-    """
-    Tl = c["tile_size"].index_select(0, level)  # (P,) texels
-    org = c["tile_org"].index_select(0, mat * c["levels"] + level)  # (P, 2) tile origin (x, y), texels
-    x = torch.remainder(u * Tl - 0.5, Tl) + 1 + org[:, 0]
-    y = torch.remainder(v * Tl - 0.5, Tl) + 1 + org[:, 1]
-    Ha, Wa = c["atlas2d"].shape[-2:]
-    grid = torch.stack([x * (2.0 / (Wa - 1)) - 1, y * (2.0 / (Ha - 1)) - 1], -1).view(1, 1, -1, 2)
-    out = F.grid_sample(c["atlas2d"], grid, mode="bilinear", padding_mode="border", align_corners=True)
-    return out[0, :, 0].T  # (P, 3)
 
 
 @contextlib.contextmanager
@@ -208,15 +125,15 @@ def _render(scene: Scene, pose_c2w, K, height: int, width: int, exposure: float,
     ot = torch.tensor(o, dtype=torch.float32, device=device)
     d = _world_rays(K, R, height, width, device)  # (P, 3)
     inv = 1.0 / d
-    t, axis, surf = _hit_room(c, ot, d, inv)
-    vis = _visible_boxes(c, R, o, K, height, width)
+    t, axis, surf = hit_room(c, ot, d, inv)
+    vis = visible_boxes(c, R, o, K, height, width)
     if len(vis):
-        _hit_furniture(c, vis, _box_rows(c, vis, R, o, K, height), ot, d, inv, width, t, axis, surf)
+        hit_furniture(c, vis, box_rows(c, vis, R, o, K, height), ot, d, inv, width, t, axis, surf)
     valid = torch.isfinite(t) & (t > 0)
     p = ot + t[:, None] * d  # (P, 3) world hit points
     d_ax = d.gather(1, axis[:, None])[:, 0]  # (P,) ray direction along the hit face's normal axis
-    albedo = _albedo(c, p, surf, axis, _footprint(d, d_ax, t, K))
-    rgb = (albedo * (_shade(c, p, axis, d_ax, scene.ambient) * exposure)[:, None]).clamp(0, 1)
+    albedo = surface_albedo(c, p, surf, axis, pixel_footprint(d, d_ax, t, K))
+    rgb = (albedo * (lambert_shade(c, p, axis, d_ax, scene.ambient) * exposure)[:, None]).clamp(0, 1)
     depth = torch.where(valid, t, torch.zeros_like(t))
     return {"rgb": rgb.view(height, width, 3), "depth": depth.view(height, width),
             "valid": valid.view(height, width), "surface": surf.view(height, width)}
@@ -240,76 +157,6 @@ def _world_rays(K: np.ndarray, R: np.ndarray, height: int, width: int, device) -
     Rt = torch.tensor(R, dtype=torch.float32, device=device)
     d = _camera_rays(K, height, width, device) @ Rt.T
     return torch.where(d.abs() < 1e-9, torch.full_like(d, 1e-9), d)
-
-
-def _hit_room(c: dict, ot: torch.Tensor, d: torch.Tensor, inv: torch.Tensor):
-    """Exit face of the room box [0, L] (the camera ``ot`` is inside) along the (P, 3) rays ``d`` (``inv`` = 1 / d):
-    (P,) float32 ray parameter (z-depth, metres), (P,) long normal axis 0..2 and (P,) long room surface 0..5."""
-    pos = d > 0
-    t_ax = (torch.where(pos, c["size"], torch.zeros_like(d)) - ot) * inv  # (P, 3)
-    t, axis = t_ax.min(1)  # (P,)
-    surf = 2 * axis + pos.gather(1, axis[:, None])[:, 0].long()
-    return t, axis, surf
-
-
-def _hit_furniture(c: dict, vis: np.ndarray, rows: np.ndarray, ot: torch.Tensor, d: torch.Tensor, inv: torch.Tensor,
-                   width: int, t: torch.Tensor, axis: torch.Tensor, surf: torch.Tensor) -> None:
-    """Slab test of the (P, 3) rays against the boxes ``vis`` (in the frustum; image ``rows`` from
-    :func:`_box_rows`) at once; where a box is nearer than the room, overwrite the (P,) ``t`` (z-depth, metres),
-    ``axis`` (entry face's normal axis) and ``surf`` (surface id 6 + 6 i + 2 axis + side) in place."""
-    vis_t = torch.from_numpy(vis).to(d.device)
-    lo_o, hi_o = c["lo"].index_select(0, vis_t) - ot, c["hi"].index_select(0, vis_t) - ot  # (N, 3)
-    tbox, ib = _nearest_box(lo_o, hi_o, inv, rows, width)  # (P,)
-    box = tbox < t
-    if not bool(box.any()):
-        return
-    pix = torch.nonzero(box)[:, 0]
-    ibw = ib.index_select(0, pix)
-    inv_b = inv.index_select(0, pix)
-    tw1 = lo_o.index_select(0, ibw) * inv_b  # (Pb, 3) the winner's slab entries
-    tw2 = hi_o.index_select(0, ibw) * inv_b
-    ax_b = torch.minimum(tw1, tw2).argmax(1)  # (Pb,) entry axis
-    side = (d.index_select(0, pix).gather(1, ax_b[:, None])[:, 0] < 0).long()  # enters the high face
-    t[pix] = tbox.index_select(0, pix)
-    axis[pix] = ax_b
-    surf[pix] = 6 + 6 * vis_t.index_select(0, ibw) + 2 * ax_b + side
-
-
-def _footprint(d: torch.Tensor, d_ax: torch.Tensor, t: torch.Tensor, K: np.ndarray) -> torch.Tensor:
-    """(P,) metres per pixel on the surface at ray parameter ``t``: the pixel's width at that distance over the
-    square root of the incidence cosine (|d_ax| / |d|, at least 0.1)."""
-    dnorm = d.norm(dim=1)
-    cos = (d_ax.abs() / dnorm).clamp_min(0.1)
-    return t * dnorm / math.sqrt(K[0, 0] * K[1, 1]) / cos.sqrt()
-
-
-def _albedo(c: dict, p: torch.Tensor, surf: torch.Tensor, axis: torch.Tensor, footprint: torch.Tensor) -> torch.Tensor:
-    """(P, 3) tinted albedo at the (P, 3) world hit points ``p`` of surfaces ``surf``: the surface's texture at its
-    in-plane coordinates (repeats = metres * su + ou), trilinear between the two mip levels around
-    log2(``footprint`` (metres / pixel) over the texel size) + LOD_BIAS."""
-    S = c["surf"].index_select(0, surf)  # (P, 8)
-    mat = c["mat"].index_select(0, surf)
-    pc = p.gather(1, c["uv_axes"].index_select(0, axis))  # (P, 2) in-plane coordinates, metres
-    u = pc[:, 0] * S[:, 1] + S[:, 3]
-    v = -(pc[:, 1] * S[:, 2] + S[:, 4])  # texture rows run downwards
-    lod = (torch.log2(footprint * (S[:, 1] * S[:, 2]).sqrt() * c["T"]) + LOD_BIAS).clamp(0, c["levels"] - 1)
-    l0 = lod.floor().long()
-    wl = (lod - l0)[:, None]
-    l1 = (l0 + 1).clamp_max(c["levels"] - 1)
-    albedo = _sample(c, mat, l0, u, v) * (1 - wl) + _sample(c, mat, l1, u, v) * wl
-    return albedo * S[:, 5:8]
-
-
-def _shade(c: dict, p: torch.Tensor, axis: torch.Tensor, d_ax: torch.Tensor, ambient: float) -> torch.Tensor:
-    """(P,) Lambertian shade ``ambient + (1 - ambient) * sum_l P_l max(0, n.l) / (1 + d_l^2 / r0^2)`` at the (P, 3)
-    hit points, normal n = -sign(d_ax) e_axis (facing the camera); l is the unit vector to light l, d_l its
-    distance in metres."""
-    sgn = -torch.sign(d_ax)
-    Lw = c["lights"]  # (NL, 3)
-    d2 = ((p * p).sum(1, keepdim=True) - 2 * p @ Lw.T + (Lw * Lw).sum(1)[None]).clamp_min(1e-6)  # (P, NL)
-    n_l = sgn[:, None] * (c["lightsT"].index_select(0, axis) - p.gather(1, axis[:, None]))  # (P, NL) n . (light - p)
-    irr = ((n_l.clamp_min(0) * d2.rsqrt() / (1 + d2 * (1 / _LIGHT_R0 ** 2))) @ c["power"])  # (P,)
-    return ambient + (1 - ambient) * irr
 
 
 def render_frame(scene: Scene, pose_c2w, K=None, height: int = 96, width: int = 128, exposure: float = 1.0,
