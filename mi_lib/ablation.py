@@ -5,7 +5,8 @@ residual pose), each row trained on the same budget and data and evaluated alike
 trains each row's preset with ``mi_lib.train`` (resumable: re-running continues unfinished rows; with the config's
 ``train.pose_stage_steps`` each row is the two-stage recipe), evaluates on the config's test split and prints a
 table shaped like the paper's, with the budget stated and the paper's rows beside. ``--shipped`` evaluates the
-shipped checkpoints (Tables 2-3 rows) instead of training.
+shipped checkpoints (Tables 2-3 rows) instead of training. ``--seeds ... --ship DIR`` also copies the seeds' scores
+and training logs into DIR (how mi_lib/checkpoints/seeds/<world>/ was made).
 """
 from __future__ import annotations
 
@@ -21,8 +22,7 @@ from .evaluate import evaluate_depth_model, protocol_for, write_json
 from .train import train
 
 __all__ = ["ABLATION_ROWS", "TABLE1_LABELS", "run_ablation", "seed_models", "run_seeds", "evaluate_rows",
-           "format_ablation", "paper_block",
-           "main"]
+           "format_ablation", "paper_block", "seed_run_dir", "ship_seeds", "main"]
 
 # (preset, depth factorization, residual pose blocks) as the paper's Table 3
 ABLATION_ROWS = (("monodepth2", False, 0), ("df", True, 0), ("rp", False, 1), ("full", True, 1))
@@ -114,7 +114,7 @@ def seed_models(token: str, out_dir, steps: int = 0, width_preset: str = "tiny",
             models[preset], cfg = load_model(shipped_checkpoint(folder))
             continue
         k = int(token)
-        d = Path(out_dir) / (preset if k == 0 else f"seed{k}/{preset}")
+        d = seed_run_dir(out_dir, preset, k)
         over = [*overrides, f"train.out_dir={d}", f"train.seed={k}", *([f"train.max_steps={steps}"] if steps else [])]
         cfg = resolve(f"{preset},{width_preset}" if width_preset else preset, config, over)
         models[preset] = train(cfg, resume=True, progress=progress)["model"].eval()
@@ -140,6 +140,40 @@ def run_seeds(seeds, out_dir="runs/ablation", eval_rooms: int = 32, eval_frames:
     return stats
 
 
+def seed_run_dir(out_dir, preset: str, k: int) -> Path:
+    """Where :func:`seed_models` trains seed ``k`` of ``preset``: ``out_dir``/<preset> (k = 0) or
+    ``out_dir``/seed<k>/<preset>."""
+    return Path(out_dir) / (preset if k == 0 else f"seed{k}/{preset}")
+
+
+def ship_seeds(out_dir, seeds, dst, command: str) -> Path:
+    """Copy ``out_dir``/ablation_seeds.json and, for every integer seed k of ``seeds``, each row's training logs
+    (``log.csv``, the pose stage's ``stage1/log.csv`` as ``log_stage1.csv``, ``config.yaml``) into
+    ``dst``/seed<k>/<preset>/, plus ``dst``/command.txt = ``command``; no weights (the scores are in the JSON).
+    "shipped" tokens are skipped: their logs lie beside the shipped checkpoints. Every file is written atomically.
+    Returns ``dst``. Raises FileNotFoundError naming the first missing file."""
+    import shutil
+    from .data.io import atomic_path
+    files = [(Path(out_dir) / "ablation_seeds.json", Path(dst) / "ablation_seeds.json")]
+    for token in seeds:
+        if not token.isdigit():
+            continue
+        for preset, _, _ in ABLATION_ROWS:
+            run, to = seed_run_dir(out_dir, preset, int(token)), Path(dst) / f"seed{token}" / preset
+            files += [(run / "log.csv", to / "log.csv"), (run / "stage1" / "log.csv", to / "log_stage1.csv"),
+                      (run / "config.yaml", to / "config.yaml")]
+    missing = [str(src) for src, _ in files if not src.is_file()]
+    if missing:
+        raise FileNotFoundError(f"--ship: {missing[0]} is missing (train that seed first)"
+                                + (f"; {len(missing) - 1} more" if len(missing) > 1 else ""))
+    for src, to in files:
+        with atomic_path(to) as tmp:
+            shutil.copyfile(src, tmp)
+    with atomic_path(Path(dst) / "command.txt") as tmp:
+        Path(tmp).write_text(command + "\n")
+    return Path(dst)
+
+
 @user_errors
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m mi_lib.ablation", description=__doc__.splitlines()[0])
@@ -159,6 +193,8 @@ def main(argv=None) -> int:
                    "mean +- std over seeds and 95%% bootstrap intervals over test rooms (mi_lib.ablation_stats)")
     p.add_argument("--eval-rooms", type=int, default=32, help="with --seeds: test rooms scored (world seed 0)")
     p.add_argument("--eval-frames", type=int, default=10, help="with --seeds: frames rendered per test room")
+    p.add_argument("--ship", default="", metavar="DIR", help="with --seeds: copy the scores (ablation_seeds.json) "
+                   "and each trained seed's logs into DIR (e.g. mi_lib/checkpoints/seeds/walkthrough)")
     a = p.parse_args(argv)
     if a.seeds:
         from .ablation_stats import format_seed_table
@@ -171,7 +207,12 @@ def main(argv=None) -> int:
                           config=a.config, overrides=a.set)
         print(f"Ablation over seeds {', '.join(seeds)}: each seed scored on the same {a.eval_rooms} test rooms")
         print(format_seed_table(stats))
+        if a.ship:
+            argv_used = sys.argv[1:] if argv is None else argv
+            print(f"shipped to {ship_seeds(a.out, seeds, a.ship, 'python -m mi_lib.ablation ' + ' '.join(argv_used))}")
         return 0
+    if a.ship:
+        raise ValueError("--ship copies the scores of --seeds: give --seeds too")
     if a.shipped and a.table == 1:
         raise ValueError("no shipped checkpoints for Table 1's rows: train them (drop --shipped)")
     if a.shipped:

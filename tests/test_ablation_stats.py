@@ -1,6 +1,7 @@
 """The ablation's statistics (mi_lib.ablation_stats): known answers for the bootstrap and the seed summary, and the
 ``--seeds`` CLI on a fake trainer (the real training is covered by the ablation CLI test)."""
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -82,6 +83,37 @@ def test_seeds_cli_trains_each_seed_in_its_own_folder_and_scores_the_same_rooms(
     assert saved["per_room"]["full"][0] != saved["per_room"]["full"][1]
     assert "vs monodepth2" in text and "over 2 rooms" in text
     assert format_seed_table({k: v for k, v in saved["per_room"].items()}) in text
+
+
+def test_ship_copies_the_scores_and_each_trained_seeds_logs(tmp_path, capsys, monkeypatch):
+    def fake_train(cfg, resume=True, progress=True):  # writes the files a real run leaves, tagged with its folder
+        run = Path(cfg.train.out_dir)
+        (run / "stage1").mkdir(parents=True, exist_ok=True)
+        for name in ("log.csv", "stage1/log.csv", "config.yaml"):
+            (run / name).write_text(f"{run.relative_to(out)}/{name}\n")
+        torch.manual_seed(cfg.train.seed)
+        return {"model": build_model(cfg)}
+    monkeypatch.setattr(ablation, "train", fake_train)
+    out, dst = tmp_path / "ab", tmp_path / "ship" / "walkthrough"
+    argv = ["--seeds", "0,2", "--out", str(out), "--eval-rooms", "2", "--eval-frames", "4",
+            "--set", "data.num_scenes=1", "data.frames_per_scene=4", "--ship", str(dst)]
+    assert ablation.main(argv) == 0, capsys.readouterr()
+    assert json.loads((dst / "ablation_seeds.json").read_text()) == json.loads((out / "ablation_seeds.json").read_text())
+    assert (dst / "command.txt").read_text() == "python -m mi_lib.ablation " + " ".join(argv) + "\n"
+    for preset in ("monodepth2", "df", "rp", "full"):  # seed 0 trains in out/<preset>, seed 2 in out/seed2/<preset>
+        for k, src in ((0, preset), (2, f"seed2/{preset}")):
+            assert (dst / f"seed{k}" / preset / "log.csv").read_text() == f"{src}/log.csv\n"
+            assert (dst / f"seed{k}" / preset / "log_stage1.csv").read_text() == f"{src}/stage1/log.csv\n"
+            assert (dst / f"seed{k}" / preset / "config.yaml").read_text() == f"{src}/config.yaml\n"
+    assert not list(dst.rglob("*.pt")) and not list(dst.rglob("*.tmp"))  # scores and logs, no weights
+    # a seed whose logs are missing: one error naming the file, nothing half-copied
+    (out / "seed2" / "rp" / "stage1" / "log.csv").unlink()
+    monkeypatch.setattr(ablation, "train", lambda cfg, **kw: {"model": build_model(cfg)})  # trained: writes nothing
+    assert ablation.main([*argv[:-1], str(tmp_path / "ship2")]) == 2
+    err = capsys.readouterr().err
+    assert "seed2/rp/stage1/log.csv is missing" in err and not (tmp_path / "ship2").exists()
+    assert ablation.main(["--ship", str(dst)]) == 2
+    assert "give --seeds too" in capsys.readouterr().err
 
 
 def test_seeds_cli_rejects_a_bad_token(capsys):
