@@ -7,50 +7,40 @@ run stops naming the step and the last good checkpoint, from which it resumes). 
 mi_lib.train ...`` trains data-parallel (DistributedSampler-style sharding, rank-0 logging and checkpoints).
 
 The pieces, as a student reads them: :func:`mi_lib.train_step.train_step` (one optimiser step of Eq. 7),
-:class:`mi_lib.schedule.StepSchedule` (warm-up and epoch decay, one rate per step), :func:`_setup` (the run: device,
-data, model, optimiser, resume), :func:`_loop` (epochs of steps; after each step :func:`_after_step`: the log row,
-validation, checkpoints, the time budget; after each epoch :func:`_end_epoch`) and :func:`_two_stage` (the recipe of
-``train.pose_stage_steps``).
+:class:`mi_lib.schedule.StepSchedule` (warm-up and epoch decay, one rate per step),
+:func:`mi_lib.train_run.setup` (the run: device, data, model, optimiser, resume), :func:`_loop` (epochs of steps;
+after each step :func:`_after_step`: the log row, validation, checkpoints, the time budget; after each epoch
+:func:`_end_epoch`) and :func:`_two_stage` (the recipe of ``train.pose_stage_steps``).
 """
 from __future__ import annotations
 
 import argparse
 import contextlib
 import os
-import random
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
-import torch
 import torch.distributed as dist
 import yaml
 from tqdm.auto import tqdm
 
-from .checkpoint import build_model, load_checkpoint, load_pose_state, load_state_strict, set_rng_state
+from .checkpoint import load_checkpoint
 from .cli import user_errors
 from .config import Config, check_config, resolve
-from .data.loader import EpochSampler, make_dataset, make_loader, to_device
-from .device import amp_context, amp_dtype, amp_scaler, dist_info, pick_device, run_device
-from .run_files import check_resume_config, check_weights, clean_temp_files, last_good_text, save_good, write_config
+from .data.loader import make_loader, to_device
+from .device import amp_context, amp_dtype, amp_scaler, dist_info, pick_device
+from .run_files import check_weights, clean_temp_files, last_good_text, save_good
 from .runlock import run_lock
-from .schedule import StepSchedule, lr_at, warmup_factor
+from .schedule import lr_at, warmup_factor
+from .train_run import Run, seed_everything, setup
 from .train_step import LOSS_TERMS, NonFiniteLoss, train_step
-from .training_log import MetricsLog
 from .validate import validate
 
 __all__ = ["train", "main", "train_step", "lr_at", "warmup_factor", "seed_everything", "pick_device", "amp_dtype",
            "amp_context", "amp_scaler", "LOSS_TERMS", "NonFiniteLoss", "pose_stage_config"]
 
-
-
-def seed_everything(seed: int) -> None:
-    """Seed Python's, NumPy's and torch's global generators (a run's weight init and its random draws)."""
-    random.seed(seed)
-    np.random.seed(seed)
-    torch.manual_seed(seed)
 
 
 def train(cfg: Config, resume: bool = True, progress: bool = True, callback=None) -> dict:
@@ -97,104 +87,6 @@ def _two_stage(cfg: Config, resume: bool, progress: bool, callback) -> dict:
     return _run(replace(cfg, train=replace(cfg.train, init_pose_from=s1["checkpoint"])), resume, progress, callback)
 
 
-@dataclass
-class _Run:
-    """A run being trained: what :func:`_setup` builds and :func:`_loop` advances (``epoch``, ``step``,
-    ``last_good``: the last checkpoint written with finite weights, (path, step) or None)."""
-    cfg: Config
-    device: torch.device
-    half: torch.dtype | None  # autocast dtype (amp_dtype) or None
-    world: int
-    is_main: bool
-    out: Path
-    train_set: object
-    val_set: object  # None when train.val_every < 0
-    sampler: EpochSampler
-    steps_per_epoch: int
-    total: int  # optimiser steps of the whole run
-    model: torch.nn.Module
-    ddp: torch.nn.Module  # the model, or its DistributedDataParallel wrapper
-    optimizer: torch.optim.Optimizer
-    schedule: StepSchedule
-    scaler: torch.amp.GradScaler
-    log: MetricsLog | None  # rank 0 only
-    epoch: int = 0
-    step: int = 0
-    last_good: tuple | None = None
-
-    @property
-    def ckpt_path(self) -> Path:
-        return self.out / "last.pt"
-
-
-def _datasets(cfg: Config, out: Path):
-    """(train set, val set or None); Ctrl-C while they are built says that nothing was written into ``out``."""
-    try:
-        return make_dataset(cfg, "train"), (make_dataset(cfg, "val") if cfg.train.val_every >= 0 else None)
-    except KeyboardInterrupt:  # before training: nothing was written into out_dir
-        raise KeyboardInterrupt(f"while the dataset was built, before training started: nothing written into "
-                                f"{out}") from None
-
-
-def _model_and_optimizer(cfg: Config, device, from_checkpoint: bool):
-    """The model on ``device`` (initialised from ``train.init_from`` / ``init_pose_from`` when set) and its Adam, two
-    parameter groups: the depth side at ``train.lr``, the pose network at ``train.lr`` x
-    ``train.diagnostics.pose_lr_mult``."""
-    tc = cfg.train
-    # a resumed or initialised model gets its weights from a checkpoint: no ImageNet file needed
-    model = build_model(cfg, load_imagenet=False if (from_checkpoint or tc.init_from) else None).to(device)
-    if tc.init_from:
-        load_state_strict(model, load_checkpoint(tc.init_from)["model"], tc.init_from)
-    if tc.init_pose_from:
-        load_pose_state(model, load_checkpoint(tc.init_pose_from)["model"], tc.init_pose_from)
-    pose_params = list(model.pose_net.parameters())
-    ids = {id(q) for q in pose_params}
-    optimizer = torch.optim.Adam([{"params": [q for q in model.parameters() if id(q) not in ids], "lr": tc.lr},
-                                  {"params": pose_params, "lr": tc.lr * tc.diagnostics.pose_lr_mult}])
-    return model, optimizer
-
-
-def _setup(cfg: Config, resume: bool) -> _Run:
-    """The run of ``cfg``: device, seeds, the resume checkpoint (checked against ``cfg``), data, model, optimiser and
-    schedule (restored from the checkpoint: weights, optimiser, schedule, epoch/step, RNG), config.yaml and log.csv."""
-    tc = cfg.train
-    device, half, world, rank = run_device(tc)
-    seed_everything(tc.seed)
-    out = Path(tc.out_dir)
-    ckpt_path = out / "last.pt"
-    # read on the CPU whatever the device: the RNG states must stay CPU tensors (set_rng_state), and
-    # load_state_dict copies the weights and the optimiser state onto the parameters' device
-    ckpt = load_checkpoint(ckpt_path) if resume and ckpt_path.is_file() else None
-    if ckpt is not None:
-        check_resume_config(ckpt["config"], cfg, ckpt_path)
-    train_set, val_set = _datasets(cfg, out)
-    model, optimizer = _model_and_optimizer(cfg, device, ckpt is not None)
-    epoch, step = 0, 0
-    if ckpt is not None:
-        load_state_strict(model, ckpt["model"], ckpt_path)
-        optimizer.load_state_dict(ckpt["optimizer"])
-        epoch, step = ckpt["epoch"], ckpt["step"]
-        set_rng_state(ckpt["rng"])
-    ddp = model if world == 1 else torch.nn.parallel.DistributedDataParallel(
-        model, device_ids=[device.index] if device.type == "cuda" else None)
-    sampler = EpochSampler(len(train_set), tc.seed, world, rank)
-    spe = len(sampler) // tc.batch_size
-    if spe == 0:
-        raise ValueError(f"the training set has {len(train_set)} samples, fewer than one batch of {tc.batch_size}")
-    schedule = StepSchedule(optimizer, cfg, spe)
-    if ckpt is not None:
-        schedule.load_state_dict(ckpt["scheduler"])  # also a LambdaLR state (checkpoints before StepSchedule)
-    total = tc.epochs * spe if tc.max_steps <= 0 else min(tc.max_steps, tc.epochs * spe)
-    if rank == 0:
-        out.mkdir(parents=True, exist_ok=True)
-        write_config(out, cfg)
-    log = MetricsLog(out / "log.csv", upto_step=step) if rank == 0 else None  # a fresh run: a new log
-    return _Run(cfg=cfg, device=device, half=half, world=world, is_main=rank == 0, out=out, train_set=train_set,
-                val_set=val_set, sampler=sampler, steps_per_epoch=spe, total=total, model=model, ddp=ddp,
-                optimizer=optimizer, schedule=schedule, scaler=amp_scaler(half), log=log, epoch=epoch, step=step,
-                last_good=(ckpt_path, step) if ckpt is not None else None)
-
-
 class _TermMeans:
     """Means of the loss terms (``LOSS_TERMS``) over the steps since the last logged row."""
 
@@ -217,7 +109,7 @@ class _TermMeans:
 def _run(cfg: Config, resume: bool, progress: bool, callback) -> dict:
     """One training run of ``cfg`` (config checked, out_dir locked): set-up, the loop, the final checkpoint (also
     after Ctrl-C or the time budget)."""
-    r = _setup(cfg, resume)
+    r = setup(cfg, resume)
     t_start = time.time()
     bar = tqdm(total=r.total, initial=r.step, desc=f"train {cfg.preset}", disable=not (progress and r.is_main),
                dynamic_ncols=True)
@@ -235,7 +127,7 @@ def _run(cfg: Config, resume: bool, progress: bool, callback) -> dict:
             "seconds": time.time() - t_start, "model": r.model}
 
 
-def _loop(r: _Run, bar, t_start: float, callback) -> str:
+def _loop(r: Run, bar, t_start: float, callback) -> str:
     """Epochs of :func:`train_step` until ``r.total`` steps; returns why it stopped: "done" or "time budget".
 
     Each epoch reads the training set in the order of (seed, epoch), from where a resumed run stopped; each step
@@ -265,7 +157,7 @@ def _loop(r: _Run, bar, t_start: float, callback) -> str:
     return "done"
 
 
-def _after_step(r: _Run, means: _TermMeans, bar, t_start: float, callback) -> bool:
+def _after_step(r: Run, means: _TermMeans, bar, t_start: float, callback) -> bool:
     """What is due after optimiser step ``r.step``, in this order: the log row and ``callback`` (every ``log_every``
     steps and the last), validation (every ``val_every``), last.pt (every ``ckpt_every``), a kept step_N.pt (every
     ``keep_every``). Returns True when the time budget ``train.max_minutes`` is spent."""
@@ -288,7 +180,7 @@ def _after_step(r: _Run, means: _TermMeans, bar, t_start: float, callback) -> bo
     return tc.max_minutes > 0 and time.time() - t_start > tc.max_minutes * 60
 
 
-def _end_epoch(r: _Run) -> None:
+def _end_epoch(r: Run) -> None:
     """After the loader of epoch ``r.epoch`` (complete, or cut at the run's last step): a complete epoch moves the
     epoch and the schedule on (a checkpoint saved now resumes at the next epoch's rate); with ``train.val_every = 0``
     the model is validated (after every epoch and at the end)."""

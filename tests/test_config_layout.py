@@ -175,9 +175,9 @@ def test_pose_zero_init_starts_the_initial_pose_at_the_identity():
 
 
 def test_pose_lr_mult_sets_the_pose_networks_learning_rate(tmp_path):
-    from mi_lib.train import _model_and_optimizer
+    from mi_lib.train_run import model_and_optimizer
     cfg = resolve("full", overrides={"model.width": 8, "train.lr": 1e-3, "train.diagnostics.pose_lr_mult": 5})
-    model, opt = _model_and_optimizer(cfg, "cpu", from_checkpoint=False)
+    model, opt = model_and_optimizer(cfg, "cpu", from_checkpoint=False)
     depth_group, pose_group = opt.param_groups
     assert depth_group["lr"] == 1e-3 and pose_group["lr"] == pytest.approx(5e-3)
     assert {id(p) for p in pose_group["params"]} == {id(p) for p in model.pose_net.parameters()}

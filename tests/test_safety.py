@@ -183,11 +183,11 @@ def test_train_takes_over_a_stale_lock_and_removes_its_own(tmp_path, capsys):
 def test_no_lock_remains_after_a_run_or_an_error(tmp_path, monkeypatch):
     train(_run_cfg(tmp_path), progress=False)
     assert not (tmp_path / "run" / ".lock").exists()
-    import mi_lib.train as T
+    import mi_lib.train_run as TR
 
     def boom(*a, **k):
         raise ValueError("test: data build failed")
-    monkeypatch.setattr(T, "make_dataset", boom)
+    monkeypatch.setattr(TR, "make_dataset", boom)
     with pytest.raises(ValueError, match="test: data build failed"):
         train(_run_cfg(tmp_path, "b"), progress=False)
     assert not (tmp_path / "b" / ".lock").exists()

@@ -180,11 +180,11 @@ def test_a_partial_download_longer_than_the_file_is_not_kept_as_complete(dl, ser
 
 # ------------------------------------------------------------------------------------------------------ train: Ctrl-C
 def test_ctrl_c_while_the_dataset_is_built_is_one_line_exit_130_and_writes_nothing(tmp_path, monkeypatch, capsys):
-    import mi_lib.train as T
+    import mi_lib.train_run as TR
 
     def interrupted(*a, **k):
         raise KeyboardInterrupt
-    monkeypatch.setattr(T, "make_dataset", interrupted)
+    monkeypatch.setattr(TR, "make_dataset", interrupted)
     out = tmp_path / "run"
     out.mkdir()
     (out / "config.yaml").write_text("an earlier run's config\n")

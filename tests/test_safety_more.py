@@ -47,9 +47,9 @@ def _all_finite(state: dict) -> bool:
 @pytest.fixture
 def models(monkeypatch):
     """The models ``train`` builds, in order (so a callback can reach the one being trained)."""
-    import mi_lib.train as T
-    built, real = [], T.build_model
-    monkeypatch.setattr(T, "build_model", lambda cfg, **kw: built.append(real(cfg, **kw)) or built[-1])
+    import mi_lib.train_run as TR
+    built, real = [], TR.build_model
+    monkeypatch.setattr(TR, "build_model", lambda cfg, **kw: built.append(real(cfg, **kw)) or built[-1])
     return built
 
 
