@@ -1,0 +1,85 @@
+"""Notebook 08, section 9: the ablation retrained with other seeds (MonoIndoor Tables 2-3 rows, three training
+seeds each), from the scores and logs shipped in ``mi_lib/checkpoints/seeds/<world>/``.
+
+* :func:`seed_folder`, :func:`load_seed_scores` - the shipped per-room scores of every seed
+  (``python -m mi_lib.ablation --seeds shipped,1,2 ... --ship mi_lib/checkpoints/seeds/walkthrough``).
+* :func:`seed_stage1_logs` - every seed's pose-stage log (seed "shipped": beside the shipped checkpoint).
+* :func:`draw_seed_spread` - each row's AbsRel per seed against the constant, and every seed's pose-stage
+  auto-mask share.
+
+The statistics themselves (seed mean and spread, the paired bootstrap over rooms) are written in the notebook and
+checked against :mod:`mi_lib.ablation_stats`. Figures are created with pyplot and returned; nothing is shown.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..checkpoint import shipped_checkpoint
+from .n08_evaluation import train_log_series
+
+__all__ = ["seed_folder", "load_seed_scores", "seed_stage1_logs", "draw_seed_spread"]
+
+
+def seed_folder(world: str = "walkthrough") -> Path:
+    """``mi_lib/checkpoints/seeds/<world>/`` (FileNotFoundError naming the command that makes it if absent)."""
+    d = Path(__file__).resolve().parents[1] / "checkpoints" / "seeds" / world
+    if not (d / "ablation_seeds.json").is_file():
+        raise FileNotFoundError(f"no shipped seed scores in {d}: python -m mi_lib.ablation --seeds shipped,1,2 "
+                                f"--eval-rooms 32 --eval-frames 10 --ship {d}")
+    return d
+
+
+def load_seed_scores(world: str = "walkthrough") -> dict:
+    """The shipped ``ablation_seeds.json`` of ``world``: {"seeds": [token per seed], "eval_rooms", "eval_frames",
+    "per_room": {row: [{room: errors} per seed]} (the constant reference: one entry)}."""
+    return json.loads((seed_folder(world) / "ablation_seeds.json").read_text())
+
+
+def seed_stage1_logs(world: str, seeds, rows, shipped_prefix: str = "") -> dict:
+    """{row: [pose-stage log series per seed]} (:func:`~mi_lib.lessons.n08_evaluation.train_log_series`, column
+    ``automask_frac``). Seed token "shipped" reads ``mi_lib/checkpoints/<shipped_prefix><row>/log_stage1.csv``; an
+    integer k reads ``seeds/<world>/seed<k>/<row>/log_stage1.csv``."""
+    d = seed_folder(world)
+    out = {}
+    for row in rows:
+        paths = [shipped_checkpoint(shipped_prefix + row).parent / "log_stage1.csv" if s.startswith("shipped")
+                 else d / f"seed{s}" / row / "log_stage1.csv" for s in seeds]
+        out[row] = [train_log_series(p, ("automask_frac",)) for p in paths]
+    return out
+
+
+def draw_seed_spread(seed_means: dict, constant: float, logs: dict, residual=(), figsize=(12, 3.8)):
+    """Left: each row's AbsRel (mean over test rooms) per seed (dots) and its mean over seeds (bar: a short line), the constant
+    reference dashed. Right: the pose-stage auto-mask share of every seed against the step, one colour per row,
+    rows with a residual pose block (``residual``) solid, the others dashed.
+
+    seed_means: {row: [AbsRel per seed]}; logs: {row: [series per seed]} (:func:`seed_stage1_logs`).
+    """
+    import matplotlib.pyplot as plt
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=figsize, gridspec_kw={"width_ratios": [1, 1.4]})
+    names = list(seed_means)
+    for x, n in enumerate(names):
+        v = np.asarray(seed_means[n])  # (seeds,)
+        ax.hlines(v.mean(), x - 0.3, x + 0.3, color=f"C{x + 1}", lw=3, alpha=0.6)
+        ax.plot(np.full(len(v), x) + np.linspace(-0.12, 0.12, len(v)), v, "o", color=f"C{x + 1}")
+    ax.axhline(constant, color="k", ls="--", lw=1, label=f"constant depth ({constant:.3f})")
+    lo = min(min(v) for v in seed_means.values())
+    ax.set_ylim(lo - 0.03, constant + 0.015)
+    ax.set_xticks(range(len(names)), names)
+    ax.set_ylabel("AbsRel (mean over test rooms)")
+    ax.set_title("each seed (dots) and the mean over seeds (line)", fontsize=10)
+    ax.legend(fontsize=8, loc="lower left")
+    for x, n in enumerate(logs):
+        for k, s in enumerate(logs[n]):
+            bx.plot(s["step"], s["automask_frac"], color=f"C{x + 1}", lw=1, alpha=0.8,
+                    ls="-" if n in residual else "--", label=n if k == 0 else None)
+    bx.set_xlabel("pose-stage step")
+    bx.set_ylabel("auto-mask share")
+    bx.set_title("pose stage of every seed (solid: residual pose block)", fontsize=10)
+    bx.grid(alpha=0.3)
+    bx.legend(fontsize=8)
+    fig.tight_layout()
+    return fig

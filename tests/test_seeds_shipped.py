@@ -1,0 +1,93 @@
+"""The shipped seeds of the ablation (mi_lib/checkpoints/seeds/<world>/, issue 13 item 5): every seed is the recipe
+with its own ``train.seed``, trained through both stages, and the shipped scores are those of the shipped models.
+Also the figure of notebook 08's section 9 (mi_lib.lessons.n08_seeds)."""
+import dataclasses
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from mi_lib.ablation import ABLATION_ROWS  # noqa: E402
+from mi_lib.ablation_stats import per_room, scoring_config  # noqa: E402
+from mi_lib.checkpoint import load_pretrained  # noqa: E402
+from mi_lib.config import resolve  # noqa: E402
+from mi_lib.data.loader import make_dataset  # noqa: E402
+from mi_lib.lessons import n08_seeds as LS  # noqa: E402
+from mi_lib.training_log import read_log  # noqa: E402
+
+ROWS = [p for p, _, _ in ABLATION_ROWS]
+WORLDS = {"walkthrough": ("", [])}  # world -> (shipped checkpoint prefix, overrides of the recipe)
+
+
+@pytest.mark.parametrize("world", list(WORLDS))
+def test_shipped_scores_cover_every_row_and_seed_on_the_same_rooms(world):
+    s = LS.load_seed_scores(world)
+    assert s["seeds"] == ["shipped" + (f":{world}" if WORLDS[world][0] else ""), "1", "2"]
+    assert (s["eval_rooms"], s["eval_frames"]) == (32, 10)
+    assert list(s["per_room"]) == [*ROWS, "constant_depth"]
+    rooms = {f"test-{i:03d}" for i in range(32)}
+    for row, per_seed in s["per_room"].items():
+        assert len(per_seed) == (1 if row == "constant_depth" else 3), row
+        assert all(set(d) == rooms for d in per_seed), row
+        assert all(0 < e["abs_rel"] < 1 for d in per_seed for e in d.values()), row
+    # three different trainings: no two seeds of a row score alike
+    for row in ROWS:
+        v = [tuple(d[r]["abs_rel"] for r in sorted(rooms)) for d in s["per_room"][row]]
+        assert len(set(v)) == 3, row
+
+
+@pytest.mark.parametrize("world", list(WORLDS))
+@pytest.mark.parametrize("seed", [1, 2])
+def test_each_shipped_seed_is_the_recipe_with_its_seed_through_both_stages(world, seed):
+    prefix, over = WORLDS[world]
+    folder = LS.seed_folder(world)
+    cmd = (folder / "command.txt").read_text()
+    assert cmd.startswith("python -m mi_lib.ablation --seeds ") and f"--ship {folder.relative_to(folder.parents[3])}" in cmd
+    for row in ROWS:
+        run = folder / f"seed{seed}" / row
+        recipe = resolve(f"{row},tiny", "demo_synthetic", [*over, f"train.seed={seed}"])
+        cfg = resolve(None, str(run / "config.yaml"))
+        assert cfg.preset == recipe.preset and cfg.model == recipe.model and cfg.data == recipe.data, row
+        assert dataclasses.replace(cfg.train, out_dir="", init_pose_from="") == \
+            dataclasses.replace(recipe.train, out_dir="", init_pose_from=""), row
+        assert cfg.train.seed == seed and cfg.train.init_pose_from.endswith(f"seed{seed}/{row}/stage1/last.pt")
+        log, log1 = read_log(run / "log.csv"), read_log(run / "log_stage1.csv")
+        assert int(log[-1]["step"]) == recipe.train.max_steps, row
+        assert int(log1[-1]["step"]) == recipe.train.pose_stage_steps, row
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("world", list(WORLDS))
+def test_the_shipped_seeds_scores_are_the_shipped_models(world):
+    """The file's first seed is the shipped checkpoints: scoring one of them again gives the file's numbers."""
+    prefix, _ = WORLDS[world]
+    s = LS.load_seed_scores(world)
+    model, cfg = load_pretrained(prefix + "full")
+    rooms, const = per_room(model, make_dataset(scoring_config(cfg, s["eval_rooms"], s["eval_frames"]), "test"))
+    for got, want in ((rooms, s["per_room"]["full"][0]), (const, s["per_room"]["constant_depth"][0])):
+        assert set(got) == set(want)
+        assert max(abs(got[r][m] - want[r][m]) for r in got for m in ("abs_rel", "rmse", "a1")) < 1e-6
+
+
+def test_seed_logs_and_the_figure():
+    s = LS.load_seed_scores("walkthrough")
+    logs = LS.seed_stage1_logs("walkthrough", s["seeds"], ROWS)
+    assert list(logs) == ROWS and all(len(v) == 3 for v in logs.values())
+    assert all(int(x["step"][-1]) == 3000 and x["automask_frac"].shape == x["step"].shape
+               for v in logs.values() for x in v)
+    means = {r: [float(np.mean([e["abs_rel"] for e in d.values()])) for d in s["per_room"][r]] for r in ROWS}
+    fig = LS.draw_seed_spread(means, 0.23, logs, residual=("rp", "full"), figsize=(8, 3))
+    ax, bx = fig.axes
+    assert len(bx.get_lines()) == 12 and sum(ln.get_linestyle() == "--" for ln in bx.get_lines()) == 6
+    assert len(ax.collections) == 4  # one mean line per row
+    assert [len(ln.get_xdata()) for ln in ax.get_lines()][:4] == [3] * 4  # three seeds per row
+    fig.canvas.draw()
+    plt.close(fig)
+
+
+def test_a_world_without_shipped_seeds_names_the_command():
+    with pytest.raises(FileNotFoundError, match="--ship .*seeds/nowhere"):
+        LS.load_seed_scores("nowhere")
