@@ -6,6 +6,7 @@ import torch
 
 from mi_lib import gpu_check
 from mi_lib import train as train_mod
+from mi_lib import train_run as run_mod  # the run's set-up: model build, checkpoint reads
 from mi_lib.bench import fake_batch
 from mi_lib.checkpoint import build_model
 from mi_lib.config import resolve
@@ -58,7 +59,7 @@ def _spy_model_dtype(monkeypatch):
         model = build_model(cfg, **kw)
         model.depth_encoder.register_forward_hook(lambda m, i, o: seen.append(o[0].dtype))
         return model
-    monkeypatch.setattr(train_mod, "build_model", build)
+    monkeypatch.setattr(run_mod, "build_model", build)
     return seen
 
 
@@ -121,14 +122,14 @@ def test_the_trainer_moves_each_batch_with_to_device(tmp_path, monkeypatch):
 def test_resume_reads_the_checkpoint_on_the_cpu(tmp_path, monkeypatch):
     """A map_location that follows train.device would put the RNG state on the GPU, where set_rng_state refuses it:
     here every read that is not on the CPU lands on the ``meta`` device, which stands in for the GPU."""
-    real = train_mod.load_checkpoint
+    real = run_mod.load_checkpoint
 
     def read(path, map_location="cpu"):
         ckpt = real(path)
         if map_location != "cpu":
             ckpt["rng"]["torch"] = ckpt["rng"]["torch"].to("meta")
         return ckpt
-    monkeypatch.setattr(train_mod, "load_checkpoint", read)
+    monkeypatch.setattr(run_mod, "load_checkpoint", read)
     train(_cfg(tmp_path, **{"train.max_steps": 1}), progress=False)
     res = train(_cfg(tmp_path, **{"train.max_steps": 2}), progress=False)
     assert res["step"] == 2 and res["stopped"] == "done"
