@@ -22,7 +22,7 @@ from .evaluate import evaluate_depth_model, protocol_for, write_json
 from .train import train
 
 __all__ = ["ABLATION_ROWS", "TABLE1_LABELS", "run_ablation", "seed_models", "run_seeds", "evaluate_rows",
-           "format_ablation", "paper_block", "seed_run_dir", "ship_seeds", "main"]
+           "format_ablation", "paper_block", "shipped_name", "seed_run_dir", "ship_seeds", "main"]
 
 # (preset, depth factorization, residual pose blocks) as the paper's Table 3
 ABLATION_ROWS = (("monodepth2", False, 0), ("df", True, 0), ("rp", False, 1), ("full", True, 1))
@@ -101,6 +101,11 @@ def run_ablation(out_dir="runs/ablation", steps: int = 0, width_preset: str = "t
     return rows
 
 
+def shipped_name(token: str, preset: str) -> str:
+    """The shipped checkpoint of seed token "shipped" (``preset``) or "shipped:<world>" (``<world>_<preset>``)."""
+    return f"{token.split(':', 1)[1]}_{preset}" if ":" in token else preset
+
+
 def seed_models(token: str, out_dir, steps: int = 0, width_preset: str = "tiny", config: str = "demo_synthetic",
                 overrides=(), progress: bool = True) -> tuple:
     """The four Tables 2-3 rows of one seed: ``token`` "shipped" (the shipped checkpoints,
@@ -110,8 +115,7 @@ def seed_models(token: str, out_dir, steps: int = 0, width_preset: str = "tiny",
     models, cfg = {}, None
     for preset, _, _ in ABLATION_ROWS:
         if token.startswith("shipped"):
-            folder = f"{token.split(':', 1)[1]}_{preset}" if ":" in token else preset
-            models[preset], cfg = load_model(shipped_checkpoint(folder))
+            models[preset], cfg = load_model(shipped_checkpoint(shipped_name(token, preset)))
             continue
         k = int(token)
         d = seed_run_dir(out_dir, preset, k)

@@ -119,3 +119,8 @@ def test_ship_copies_the_scores_and_each_trained_seeds_logs(tmp_path, capsys, mo
 def test_seeds_cli_rejects_a_bad_token(capsys):
     assert ablation.main(["--seeds", "0,x"]) == 2
     assert "--seeds takes non-negative integers, 'shipped'" in capsys.readouterr().err
+
+
+def test_shipped_seed_tokens_name_the_shipped_folders():
+    assert ablation.shipped_name("shipped", "rp") == "rp"
+    assert ablation.shipped_name("shipped:handheld", "full") == "handheld_full"

@@ -10,7 +10,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from mi_lib.ablation import ABLATION_ROWS  # noqa: E402
+from mi_lib.ablation import ABLATION_ROWS, shipped_name  # noqa: E402
 from mi_lib.ablation_stats import per_room, scoring_config  # noqa: E402
 from mi_lib.checkpoint import load_pretrained  # noqa: E402
 from mi_lib.config import resolve  # noqa: E402
@@ -19,13 +19,13 @@ from mi_lib.lessons import n08_seeds as LS  # noqa: E402
 from mi_lib.training_log import read_log  # noqa: E402
 
 ROWS = [p for p, _, _ in ABLATION_ROWS]
-WORLDS = {"walkthrough": ("", [])}  # world -> (shipped checkpoint prefix, overrides of the recipe)
+WORLDS = {"walkthrough": ("shipped", [])}  # world -> (the shipped rows' seed token, overrides of the recipe)
 
 
 @pytest.mark.parametrize("world", list(WORLDS))
 def test_shipped_scores_cover_every_row_and_seed_on_the_same_rooms(world):
     s = LS.load_seed_scores(world)
-    assert s["seeds"] == ["shipped" + (f":{world}" if WORLDS[world][0] else ""), "1", "2"]
+    assert s["seeds"] == [WORLDS[world][0], "1", "2"]
     assert (s["eval_rooms"], s["eval_frames"]) == (32, 10)
     assert list(s["per_room"]) == [*ROWS, "constant_depth"]
     rooms = {f"test-{i:03d}" for i in range(32)}
@@ -42,7 +42,7 @@ def test_shipped_scores_cover_every_row_and_seed_on_the_same_rooms(world):
 @pytest.mark.parametrize("world", list(WORLDS))
 @pytest.mark.parametrize("seed", [1, 2])
 def test_each_shipped_seed_is_the_recipe_with_its_seed_through_both_stages(world, seed):
-    prefix, over = WORLDS[world]
+    _, over = WORLDS[world]
     folder = LS.seed_folder(world)
     cmd = (folder / "command.txt").read_text()
     assert cmd.startswith("python -m mi_lib.ablation --seeds ") and f"--ship {folder.relative_to(folder.parents[3])}" in cmd
@@ -63,9 +63,9 @@ def test_each_shipped_seed_is_the_recipe_with_its_seed_through_both_stages(world
 @pytest.mark.parametrize("world", list(WORLDS))
 def test_the_shipped_seeds_scores_are_the_shipped_models(world):
     """The file's first seed is the shipped checkpoints: scoring one of them again gives the file's numbers."""
-    prefix, _ = WORLDS[world]
+    token, _ = WORLDS[world]
     s = LS.load_seed_scores(world)
-    model, cfg = load_pretrained(prefix + "full")
+    model, cfg = load_pretrained(shipped_name(token, "full"))
     rooms, const = per_room(model, make_dataset(scoring_config(cfg, s["eval_rooms"], s["eval_frames"]), "test"))
     for got, want in ((rooms, s["per_room"]["full"][0]), (const, s["per_room"]["constant_depth"][0])):
         assert set(got) == set(want)

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..ablation import shipped_name
 from ..checkpoint import shipped_checkpoint
 from .n08_evaluation import train_log_series
 
@@ -38,14 +39,14 @@ def load_seed_scores(world: str = "walkthrough") -> dict:
     return json.loads((seed_folder(world) / "ablation_seeds.json").read_text())
 
 
-def seed_stage1_logs(world: str, seeds, rows, shipped_prefix: str = "") -> dict:
+def seed_stage1_logs(world: str, seeds, rows) -> dict:
     """{row: [pose-stage log series per seed]} (:func:`~mi_lib.lessons.n08_evaluation.train_log_series`, column
-    ``automask_frac``). Seed token "shipped" reads ``mi_lib/checkpoints/<shipped_prefix><row>/log_stage1.csv``; an
-    integer k reads ``seeds/<world>/seed<k>/<row>/log_stage1.csv``."""
+    ``automask_frac``). A seed token "shipped" / "shipped:<world>" reads the log beside that shipped checkpoint
+    (:func:`mi_lib.ablation.shipped_name`); an integer k reads ``seeds/<world>/seed<k>/<row>/log_stage1.csv``."""
     d = seed_folder(world)
     out = {}
     for row in rows:
-        paths = [shipped_checkpoint(shipped_prefix + row).parent / "log_stage1.csv" if s.startswith("shipped")
+        paths = [shipped_checkpoint(shipped_name(s, row)).parent / "log_stage1.csv" if s.startswith("shipped")
                  else d / f"seed{s}" / row / "log_stage1.csv" for s in seeds]
         out[row] = [train_log_series(p, ("automask_frac",)) for p in paths]
     return out
