@@ -24,7 +24,8 @@ import numpy as np
 
 from .evaluate import evaluate_depth_model, per_scene_errors, protocol_for
 
-__all__ = ["scoring_config", "per_room", "seed_summary", "bootstrap_diff", "room_means", "format_seed_table"]
+__all__ = ["scoring_config", "per_room", "seed_summary", "bootstrap_diff", "room_means", "collapsed_seeds",
+           "format_seed_table"]
 
 
 def scoring_config(cfg, rooms: int, frames: int = 0):
@@ -75,6 +76,12 @@ def bootstrap_diff(a: dict, b: dict, n_boot: int = 4000, level: float = 0.95, se
     q = (1 - level) / 2
     return {"diff": float(d.mean()), "lo": float(np.quantile(draws, q)), "hi": float(np.quantile(draws, 1 - q)),
             "rooms": len(rooms), "p_better": float((draws < 0).mean())}
+
+
+def collapsed_seeds(per_seed: list, constant: dict, tol: float = 1e-3, metric: str = "abs_rel") -> list:
+    """Indices of the seeds whose depth collapsed to a constant map: they score the constant-depth reference's
+    ``metric`` (within ``tol``) in every room. per_seed: [{room: errors} per seed]; constant: {room: errors}."""
+    return [k for k, d in enumerate(per_seed) if max(abs(d[r][metric] - constant[r][metric]) for r in d) < tol]
 
 
 def format_seed_table(stats: dict, reference: str = "monodepth2", metric: str = "abs_rel") -> str:

@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from mi_lib import ablation
-from mi_lib.ablation_stats import bootstrap_diff, format_seed_table, room_means, seed_summary, scoring_config
+from mi_lib.ablation_stats import (bootstrap_diff, collapsed_seeds, format_seed_table, room_means, scoring_config,
+                                  seed_summary)
 from mi_lib.config import resolve
 from mi_lib.checkpoint import build_model
 
@@ -49,6 +50,16 @@ def test_seed_summary_and_room_means():
     assert s["std"] == pytest.approx(np.std([0.2, 3.2], ddof=1))
     assert room_means(per_seed) == pytest.approx({"r0": 0.15, "r1": 0.35})  # r2 is in one seed only
     assert seed_summary(per_seed[:1])["std"] == 0.0
+
+
+def test_collapsed_seeds_are_those_that_score_the_constant_in_every_room():
+    const = {"r0": {"abs_rel": 0.20}, "r1": {"abs_rel": 0.30}}
+    per_seed = [{"r0": {"abs_rel": 0.2004}, "r1": {"abs_rel": 0.2999}},  # the constant's score in every room
+                {"r0": {"abs_rel": 0.2004}, "r1": {"abs_rel": 0.2500}},  # in one room only: not collapsed
+                {"r0": {"abs_rel": 0.1000}, "r1": {"abs_rel": 0.1000}}]
+    assert collapsed_seeds(per_seed, const) == [0]
+    assert collapsed_seeds(per_seed, const, tol=1e-4) == []
+    assert collapsed_seeds(per_seed, const, tol=0.06) == [0, 1]
 
 
 def test_test_config_fixes_the_evaluation_world():

@@ -2,7 +2,8 @@
 seeds each), from the scores and logs shipped in ``mi_lib/checkpoints/seeds/<world>/``.
 
 * :func:`seed_folder`, :func:`load_seed_scores` - the shipped per-room scores of every seed
-  (``python -m mi_lib.ablation --seeds shipped,1,2 ... --ship mi_lib/checkpoints/seeds/walkthrough``).
+  (``python -m mi_lib.ablation --seeds shipped,1,2 ... --ship mi_lib/checkpoints/seeds/walkthrough``; the hand-held
+  world: ``--seeds shipped:handheld,1,2 --set data.mode=handheld ... --ship mi_lib/checkpoints/seeds/handheld``).
 * :func:`seed_stage1_logs` - every seed's pose-stage log (seed "shipped": beside the shipped checkpoint).
 * :func:`draw_seed_spread` - each row's AbsRel per seed against the constant, and every seed's pose-stage
   auto-mask share.
@@ -28,7 +29,8 @@ def seed_folder(world: str = "walkthrough") -> Path:
     """``mi_lib/checkpoints/seeds/<world>/`` (FileNotFoundError naming the command that makes it if absent)."""
     d = Path(__file__).resolve().parents[1] / "checkpoints" / "seeds" / world
     if not (d / "ablation_seeds.json").is_file():
-        raise FileNotFoundError(f"no shipped seed scores in {d}: python -m mi_lib.ablation --seeds shipped,1,2 "
+        seeds = "shipped,1,2" if world == "walkthrough" else f"shipped:{world},1,2 --set data.mode={world}"
+        raise FileNotFoundError(f"no shipped seed scores in {d}: python -m mi_lib.ablation --seeds {seeds} "
                                 f"--eval-rooms 32 --eval-frames 10 --ship {d}")
     return d
 
