@@ -210,7 +210,7 @@ def main(argv=None) -> int:
         stats = run_seeds(seeds, a.out, a.eval_rooms, a.eval_frames, steps=a.steps, width_preset=a.width,
                           config=a.config, overrides=a.set)
         print(f"Ablation over seeds {', '.join(seeds)}: each seed scored on the same {a.eval_rooms} test rooms")
-        print(format_seed_table(stats))
+        print(format_seed_table(stats, seeds=seeds))
         if a.ship:
             argv_used = sys.argv[1:] if argv is None else argv
             print(f"shipped to {ship_seeds(a.out, seeds, a.ship, 'python -m mi_lib.ablation ' + ' '.join(argv_used))}")

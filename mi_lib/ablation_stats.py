@@ -84,16 +84,23 @@ def collapsed_seeds(per_seed: list, constant: dict, tol: float = 1e-3, metric: s
     return [k for k, d in enumerate(per_seed) if max(abs(d[r][metric] - constant[r][metric]) for r in d) < tol]
 
 
-def format_seed_table(stats: dict, reference: str = "monodepth2", metric: str = "abs_rel") -> str:
+def format_seed_table(stats: dict, reference: str = "monodepth2", metric: str = "abs_rel", seeds=None) -> str:
     """stats {preset: [{room: errors} per seed]} -> a table: mean +- std over seeds, and each row's difference to
-    ``reference`` with its 95 % bootstrap interval over rooms (negative = better than the reference)."""
+    ``reference`` with its 95 % bootstrap interval over rooms (negative = better than the reference). With a
+    "constant_depth" entry, a row also names its collapsed seeds (:func:`collapsed_seeds`; ``seeds``: their tokens,
+    default their indices)."""
     lines = [f"{'Model':<16}{'seeds':>6}{metric:>10}{'+- std':>9}   {'vs ' + reference:>12}  95% interval (rooms)"]
     ref = room_means(stats[reference], metric) if reference in stats else None
+    const = stats["constant_depth"][0] if "constant_depth" in stats else None
     for name, per_seed in stats.items():
         s = seed_summary(per_seed, metric)
         cmp = ""
         if ref is not None and name != reference:
             bd = bootstrap_diff(ref, room_means(per_seed, metric))
             cmp = f"{bd['diff']:+12.3f}  [{bd['lo']:+.3f}, {bd['hi']:+.3f}] over {bd['rooms']} rooms"
+        dead = [] if const is None or name == "constant_depth" else collapsed_seeds(per_seed, const, metric=metric)
+        if dead:
+            names = ", ".join(str(seeds[k]) if seeds else str(k) for k in dead)
+            cmp = f"{cmp:<44}   collapsed (the constant's score in every room): seed {names}"
         lines.append(f"{name:<16}{s['n']:>6}{s['mean']:10.3f}{s['std']:9.3f}   {cmp}")
     return "\n".join(lines)

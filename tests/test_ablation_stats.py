@@ -60,6 +60,9 @@ def test_collapsed_seeds_are_those_that_score_the_constant_in_every_room():
     assert collapsed_seeds(per_seed, const) == [0]
     assert collapsed_seeds(per_seed, const, tol=1e-4) == []
     assert collapsed_seeds(per_seed, const, tol=0.06) == [0, 1]
+    table = format_seed_table({"monodepth2": per_seed, "constant_depth": [const]}, seeds=["shipped", "1", "2"])
+    assert table.splitlines()[1].endswith("collapsed (the constant's score in every room): seed shipped")
+    assert "collapsed" not in table.splitlines()[2] and len(table.splitlines()) == 3
 
 
 def test_test_config_fixes_the_evaluation_world():
@@ -93,7 +96,7 @@ def test_seeds_cli_trains_each_seed_in_its_own_folder_and_scores_the_same_rooms(
     # different seeds are different random networks, so their rows differ; the table shows both seeds
     assert saved["per_room"]["full"][0] != saved["per_room"]["full"][1]
     assert "vs monodepth2" in text and "over 2 rooms" in text
-    assert format_seed_table({k: v for k, v in saved["per_room"].items()}) in text
+    assert format_seed_table({k: v for k, v in saved["per_room"].items()}, seeds=["0", "1"]) in text
 
 
 def test_ship_copies_the_scores_and_each_trained_seeds_logs(tmp_path, capsys, monkeypatch):
