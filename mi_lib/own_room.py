@@ -93,7 +93,7 @@ def _video(path: str, spec) -> Footage:
 
 def _images(path: str, spec) -> Footage:
     from .data.folder import list_images
-    from .data.rgbd import image_size
+    from .data.image_files import image_size
     files = list_images(path)
     sizes = [image_size(f) for f in files]
     for f, s in zip(files, sizes):

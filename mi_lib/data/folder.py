@@ -5,8 +5,9 @@ Self-supervised training (Sec. 3) needs only consecutive frames and K, so any ha
 to the network size and kept in memory) or a folder of images (sorted by the numbers in their names). Intrinsics:
 a 3x3 txt file, a (3, 3) array, (fx, fy, cx, cy) or "fx,fy,cx,cy", in pixels of the original frames (or of
 ``intrinsics_size=(W, H)`` when calibrated at another resolution). Samples have no ``depth_gt`` and no ``T_gt``.
-The frames of a folder are checked at construction (:func:`mi_lib.data.rgbd.check_frames`: a frame cut short, an
-unreadable one or one of another size is named before training; PNG / JPEG from their headers and last bytes).
+The frames of a folder are checked at construction (:func:`mi_lib.data.image_files.check_frames`: a frame cut
+short, an unreadable one or one of another size is named before training; PNG / JPEG from their headers and last
+bytes).
 A folder with ``*.depth.png`` files beside its frames is an RGB-D sequence (7-Scenes layout): it is refused here,
 since its depth images are no frames; ``--data rgbd`` (:mod:`mi_lib.data.rgbd`) reads it.
 """
@@ -19,7 +20,7 @@ import cv2
 import numpy as np
 
 from .io import check_intrinsics, parse_intrinsics, read_rgb, require_file
-from .rgbd import check_frames
+from .image_files import check_frames
 from .sequence import Sequence, SequenceDataset
 
 __all__ = ["IMAGE_EXTS", "VIDEO_EXTS", "DEPTH_SUFFIX", "split_depth_images", "list_images", "read_video",

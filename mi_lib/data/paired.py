@@ -81,7 +81,8 @@ def load_paired_sequence(path, intrinsics=None, depth_scale: float = 1000.0, req
     """One paired folder -> :class:`~mi_lib.data.sequence.Sequence` (colour paths in frame order, K (3, 3) at the
     stored size, depth paths or None per frame, poses or None), as :func:`mi_lib.data.rgbd.load_sequence` returns
     for the 7-Scenes layout. ``require_depth``: every frame needs one and the first is read now (16-bit check)."""
-    from .rgbd import check_frames, check_not_partial, find_intrinsics, sequence_name
+    from .image_files import check_frames
+    from .rgbd import check_not_partial, find_intrinsics, sequence_name
     path = os.fspath(path)
     check_not_partial(path)
     cdir, ddir = colour_dir(path), os.path.join(path, DEPTH_DIR)

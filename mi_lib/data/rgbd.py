@@ -23,11 +23,11 @@ from __future__ import annotations
 import functools
 import os
 import re
-import struct
 
 import numpy as np
 
-from .io import check_intrinsics, parse_intrinsics, read_depth_png, read_matrix_txt, read_rgb, require_dir
+from .image_files import check_frames, image_complete, image_size
+from .io import check_intrinsics, parse_intrinsics, read_depth_png, read_matrix_txt, require_dir
 from .paired import is_paired_dir, load_paired_sequence
 from .sequence import Sequence, SequenceDataset
 
@@ -138,63 +138,6 @@ def find_intrinsics(seq_dir, intrinsics=None, root=None, default=None) -> tuple[
         return np.array(default, dtype=np.float64), "default intrinsics"
     raise ValueError(f"{os.path.join(seq_dir, INTRINSICS_FILE)} not found (nor in a parent folder): give the "
                      f"intrinsics (a 3x3 txt file or 'fx,fy,cx,cy') or write that file")
-
-
-def image_size(path) -> tuple[int, int]:
-    """(W, H) of an image from its PNG / JPEG header (no decoding); other files are decoded."""
-    with open(path, "rb") as fh:
-        head = fh.read(24)
-        if head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR":
-            return struct.unpack(">II", head[16:24])
-        if head[:2] == b"\xff\xd8":
-            fh.seek(2)
-            while (seg := fh.read(4))[:1] == b"\xff" and len(seg) == 4:
-                if 0xC0 <= seg[1] <= 0xCF and seg[1] not in (0xC4, 0xC8, 0xCC):  # start of frame
-                    if len(sof := fh.read(5)) < 5:
-                        break
-                    h, w = struct.unpack(">xHH", sof)
-                    return w, h
-                fh.seek(struct.unpack(">H", seg[2:])[0] - 2, 1)
-    img = read_rgb(path)
-    return img.shape[1], img.shape[0]
-
-
-def image_complete(path) -> bool:
-    """Whether a PNG / JPEG file holds its end (the IEND chunk; an end-of-image marker after the last scan), read
-    from its last bytes: a file cut short (a killed copy or download) keeps a readable header but loses its end.
-    Other formats: True (they are decoded to be sized)."""
-    with open(path, "rb") as fh:
-        head = fh.read(8)
-        fh.seek(max(0, fh.seek(0, 2) - 32))
-        tail = fh.read()
-        if head == b"\x89PNG\r\n\x1a\n":
-            if b"IEND" in tail:
-                return True
-            fh.seek(0)
-            return b"IEND" in fh.read()  # bytes after the IEND chunk
-        if head[:2] == b"\xff\xd8":
-            if b"\xff\xd9" in tail:
-                return True
-            fh.seek(0)
-            data = fh.read()  # bytes after the image (a phone's motion photo): the end follows the last scan
-            return data.rfind(b"\xff\xda") > 0 and b"\xff\xd9" in data[data.rfind(b"\xff\xda"):]
-    return True
-
-
-def check_frames(paths) -> tuple[int, int]:
-    """(H, W) shared by every colour frame, from the file headers (PNG / JPEG are not decoded); ValueError naming
-    the first frame that is cut short (:func:`image_complete`), unreadable, or of another size than the first."""
-    sizes = []
-    for p in paths:
-        if not image_complete(p):
-            raise ValueError(f"{p}: truncated image (the end of its data is missing: a copy or download cut "
-                             f"short?); copy it again or delete it")
-        sizes.append(image_size(p))
-    for p, s in zip(paths, sizes):
-        if s != sizes[0]:
-            raise ValueError(f"{p}: colour frame is {s[0]}x{s[1]}, but {os.path.basename(paths[0])} is "
-                             f"{sizes[0][0]}x{sizes[0][1]} (the frames of a sequence must share one size)")
-    return sizes[0][1], sizes[0][0]
 
 
 def _require(seq_dir, stems, ext, files) -> None:

@@ -19,7 +19,7 @@ import numpy as np
 
 from .io import (check_intrinsics, interpolate_poses, parse_intrinsics, read_depth_png, read_matrix_txt, require_dir,
                  require_file)
-from .rgbd import check_frames
+from .image_files import check_frames
 from .sequence import Sequence, SequenceDataset
 
 __all__ = ["TUM_INTRINSICS", "TUM_DISTORTION", "undistort_maps", "DEPTH_SCALE", "read_file_list", "associate", "read_trajectory", "load_sequence",
