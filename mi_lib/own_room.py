@@ -93,21 +93,18 @@ def _video(path: str, spec) -> Footage:
 
 def _images(path: str, spec) -> Footage:
     from .data.folder import list_images
-    from .data.image_files import image_size
+    from .data.image_files import check_frames
     files = list_images(path)
-    sizes = [image_size(f) for f in files]
-    for f, s in zip(files, sizes):
-        if s != sizes[0]:
-            raise ValueError(f"{f}: frame is {s[0]}x{s[1]}, but {os.path.basename(files[0])} is {sizes[0][0]}x"
-                             f"{sizes[0][1]} (the frames of one footage must share one size)")
-    K, source = fm.footage_intrinsics(path, spec, *sizes[0])
-    return Footage("images", files, K, tuple(sizes[0]), source,
+    h, w = check_frames(files)  # every frame whole and of one size (ValueError naming the first that is not)
+    K, source = fm.footage_intrinsics(path, spec, w, h)
+    return Footage("images", files, K, (w, h), source,
                    {"name": "folder", "root": path, "extra": {"intrinsics": fm.k_spec(K)}})
 
 
 def _sequence(path: str, spec, depth_scale: float, is_tum: bool) -> Footage:
     """A TUM or an RGB-D (7-Scenes layout) sequence folder, read by its loader (which checks it)."""
     from .data import rgbd, tum
+    from .data.image_files import image_size
     extra = {"intrinsics": spec} if spec is not None else {}
     if is_tum:
         seq, own = tum.load_sequence(path, spec), os.path.join(path, "intrinsics.txt")
@@ -118,7 +115,7 @@ def _sequence(path: str, spec, depth_scale: float, is_tum: bool) -> Footage:
         source = seq.extra["intrinsics_source"]
         extra["depth_scale"] = float(depth_scale)
     name = "tum" if is_tum else "rgbd"
-    return Footage(name, seq.rgb, seq.K, rgbd.image_size(seq.rgb[0]), source,
+    return Footage(name, seq.rgb, seq.K, image_size(seq.rgb[0]), source,
                    {"name": name, "root": path, "extra": extra}, has_depth=seq.depth is not None)
 
 
