@@ -85,11 +85,12 @@ def collapsed_seeds(per_seed: list, constant: dict, tol: float = 1e-3, metric: s
 
 
 def format_seed_table(stats: dict, reference: str = "monodepth2", metric: str = "abs_rel", seeds=None) -> str:
-    """stats {preset: [{room: errors} per seed]} -> a table: mean +- std over seeds, and each row's difference to
-    ``reference`` with its 95 % bootstrap interval over rooms (negative = better than the reference). With a
-    "constant_depth" entry, a row also names its collapsed seeds (:func:`collapsed_seeds`; ``seeds``: their tokens,
-    default their indices)."""
-    lines = [f"{'Model':<16}{'seeds':>6}{metric:>10}{'+- std':>9}   {'vs ' + reference:>12}  95% interval (rooms)"]
+    """stats {preset: [{room: errors} per seed]} -> a table: mean +- std over seeds, each seed's value, and each
+    row's difference to ``reference`` with its 95 % bootstrap interval over rooms (negative = better than the
+    reference). With a "constant_depth" entry, a row also names its collapsed seeds (:func:`collapsed_seeds`;
+    ``seeds``: their tokens, default their indices)."""
+    lines = [f"{'Model':<16}{'seeds':>6}{metric:>10}{'+- std':>9}   {'per seed':<24}{'vs ' + reference:>12}  "
+             f"95% interval (rooms)"]
     ref = room_means(stats[reference], metric) if reference in stats else None
     const = stats["constant_depth"][0] if "constant_depth" in stats else None
     for name, per_seed in stats.items():
@@ -102,5 +103,6 @@ def format_seed_table(stats: dict, reference: str = "monodepth2", metric: str = 
         if dead:
             names = ", ".join(str(seeds[k]) if seeds else str(k) for k in dead)
             cmp = f"{cmp:<44}   collapsed (the constant's score in every room): seed {names}"
-        lines.append(f"{name:<16}{s['n']:>6}{s['mean']:10.3f}{s['std']:9.3f}   {cmp}")
+        each = " / ".join(f"{v:.3f}" for v in s["per_seed"])
+        lines.append(f"{name:<16}{s['n']:>6}{s['mean']:10.3f}{s['std']:9.3f}   {each:<24}{cmp}".rstrip())
     return "\n".join(lines)

@@ -63,6 +63,7 @@ def test_collapsed_seeds_are_those_that_score_the_constant_in_every_room():
     table = format_seed_table({"monodepth2": per_seed, "constant_depth": [const]}, seeds=["shipped", "1", "2"])
     assert table.splitlines()[1].endswith("collapsed (the constant's score in every room): seed shipped")
     assert "collapsed" not in table.splitlines()[2] and len(table.splitlines()) == 3
+    assert " 0.250 / 0.225 / 0.100 " in table.splitlines()[1]  # each seed's mean over rooms
 
 
 def test_test_config_fixes_the_evaluation_world():
