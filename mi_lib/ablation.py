@@ -22,7 +22,7 @@ from .evaluate import evaluate_depth_model, protocol_for, write_json
 from .train import train
 
 __all__ = ["ABLATION_ROWS", "TABLE1_LABELS", "run_ablation", "seed_models", "run_seeds", "evaluate_rows",
-           "format_ablation", "paper_block", "shipped_name", "seed_run_dir", "ship_seeds", "main"]
+           "format_ablation", "paper_block", "shipped_name", "seed_run_dir", "pose_stage_shares", "ship_seeds", "main"]
 
 # (preset, depth factorization, residual pose blocks) as the paper's Table 3
 ABLATION_ROWS = (("monodepth2", False, 0), ("df", True, 0), ("rp", False, 1), ("full", True, 1))
@@ -150,6 +150,25 @@ def seed_run_dir(out_dir, preset: str, k: int) -> Path:
     return Path(out_dir) / (preset if k == 0 else f"seed{k}/{preset}")
 
 
+def pose_stage_shares(out_dir, seeds, last: int = 10) -> dict:
+    """{preset: [final pose-stage auto-mask share per seed]}: the mean ``automask_frac`` of the last ``last`` logged
+    train rows (250 steps) of each seed's pose stage (``stage1/log.csv``; a "shipped" token: ``log_stage1.csv``
+    beside that checkpoint), None where a seed has no such log. Near 0.5: the pose trap (no motion learned);
+    with the motion learned it falls (0.15-0.25 on the walkthrough world)."""
+    from .training_log import train_log_series
+    out = {}
+    for preset, _, _ in ABLATION_ROWS:
+        out[preset] = []
+        for token in seeds:
+            log = (shipped_checkpoint(shipped_name(token, preset)).parent / "log_stage1.csv"
+                   if token.startswith("shipped") else seed_run_dir(out_dir, preset, int(token)) / "stage1" / "log.csv")
+            try:
+                out[preset].append(float(train_log_series(log)["automask_frac"][-last:].mean()))
+            except (OSError, ValueError):  # no pose stage (a one-stage recipe) or no auto-mask column
+                out[preset].append(None)
+    return out
+
+
 def ship_seeds(out_dir, seeds, dst, command: str) -> Path:
     """Copy ``out_dir``/ablation_seeds.json and, for every integer seed k of ``seeds``, each row's training logs
     (``log.csv``, the pose stage's ``stage1/log.csv`` as ``log_stage1.csv``, ``config.yaml``) into
@@ -211,6 +230,11 @@ def main(argv=None) -> int:
                           config=a.config, overrides=a.set)
         print(f"Ablation over seeds {', '.join(seeds)}: each seed scored on the same {a.eval_rooms} test rooms")
         print(format_seed_table(stats, seeds=seeds))
+        shares = pose_stage_shares(a.out, seeds)
+        if any(v is not None for vals in shares.values() for v in vals):
+            print("Pose stage's final auto-mask share (last 250 steps), per seed (near 0.5: the pose trap):")
+            for preset, vals in shares.items():
+                print(f"{preset:<16}" + " / ".join("-" if v is None else f"{v:.2f}" for v in vals))
         if a.ship:
             argv_used = sys.argv[1:] if argv is None else argv
             print(f"shipped to {ship_seeds(a.out, seeds, a.ship, 'python -m mi_lib.ablation ' + ' '.join(argv_used))}")

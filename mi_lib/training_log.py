@@ -5,7 +5,9 @@ import csv
 import os
 from pathlib import Path
 
-__all__ = ["MetricsLog", "read_log"]
+import numpy as np
+
+__all__ = ["MetricsLog", "read_log", "train_log_series"]
 
 
 class MetricsLog:
@@ -55,3 +57,26 @@ def read_log(path) -> list[dict]:
             return v
     with open(path, newline="") as f:
         return [{k: parse(v) for k, v in r.items() if v not in ("", None)} for r in csv.DictReader(f)]
+
+
+def train_log_series(path, columns=("automask_frac",)) -> dict:
+    """The ``split == "train"`` rows of a training log CSV (:func:`mi_lib.training_log.read_log`) as arrays.
+
+    Returns {"step": (N,) int array, column: (N,) float array for each of ``columns``}, sorted by step. A resumed
+    run logs the steps between its last checkpoint and the stop twice; the later row of a step replaces the
+    earlier, as the resumed run replaced those weights. Raises ValueError if a column is missing or no train row.
+    """
+    by_step = {}
+    for r in read_log(path):
+        if r.get("split") == "train" and "step" in r:
+            by_step[int(r["step"])] = r  # a later row of the same step wins
+    if not by_step:
+        raise ValueError(f"{path}: no train rows")
+    steps = sorted(by_step)
+    out = {"step": np.array(steps, dtype=int)}
+    for c in columns:
+        missing = [st for st in steps if c not in by_step[st]]
+        if missing:
+            raise ValueError(f"{path}: column {c!r} missing at step(s) {missing[:5]}")
+        out[c] = np.array([float(by_step[st][c]) for st in steps])
+    return out

@@ -131,6 +131,30 @@ def test_ship_copies_the_scores_and_each_trained_seeds_logs(tmp_path, capsys, mo
     assert "give --seeds too" in capsys.readouterr().err
 
 
+def test_seeds_cli_prints_each_seeds_final_pose_stage_auto_mask_share(tmp_path, capsys, monkeypatch):
+    from mi_lib.training_log import MetricsLog
+
+    def fake_train(cfg, resume=True, progress=True):  # a pose-stage log whose share ends at 0.1 * (seed + 1)
+        k, run = cfg.train.seed, Path(cfg.train.out_dir)
+        if not (cfg.preset.startswith("rp") and k == 1):  # rp's seed 1: a one-stage run, no pose-stage log
+            (run / "stage1").mkdir(parents=True, exist_ok=True)
+            log = MetricsLog(run / "stage1" / "log.csv")
+            for step in range(25, 501, 25):  # 20 rows; the last 10 average to the share
+                log.write(step=step, split="train", automask_frac=0.9 if step <= 250 else 0.1 * (k + 1))
+            log.write(step=500, split="val", val_abs_rel=0.2)
+        return {"model": build_model(cfg)}
+    monkeypatch.setattr(ablation, "train", fake_train)
+    out = tmp_path / "ab"
+    assert ablation.main(["--seeds", "0,1", "--out", str(out), "--eval-rooms", "2", "--eval-frames", "4",
+                          "--set", "data.num_scenes=1", "data.frames_per_scene=4"]) == 0
+    text = capsys.readouterr().out
+    assert "Pose stage's final auto-mask share (last 250 steps), per seed" in text
+    lines = {ln.split()[0]: ln.split()[1:] for ln in text.splitlines()[-4:]}
+    assert lines == {"monodepth2": ["0.10", "/", "0.20"], "df": ["0.10", "/", "0.20"], "rp": ["0.10", "/", "-"],
+                     "full": ["0.10", "/", "0.20"]}
+    assert ablation.pose_stage_shares(out, ["0", "1"], last=20)["full"] == pytest.approx([0.5, 0.55])
+
+
 def test_seeds_cli_rejects_a_bad_token(capsys):
     assert ablation.main(["--seeds", "0,x"]) == 2
     assert "--seeds takes non-negative integers, 'shipped'" in capsys.readouterr().err

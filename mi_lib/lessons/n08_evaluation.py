@@ -10,8 +10,8 @@
 * :func:`pose_sequences`, :func:`trajectories`, :func:`draw_trajectories` - frame-to-frame odometry of short synthetic
   test sequences (frame ids (0, 1)), chained as :func:`mi_lib.evaluate.evaluate_poses` chains them, Sim(3)-aligned
   (the notebook runs the models; the figure draws their trajectories).
-* :func:`train_log_series`, :func:`draw_log_series` - a training log's per-step curves (e.g. the auto-mask share of
-  the shipped checkpoints' pose stage, ``log_stage1.csv``).
+* :func:`train_log_series` (from :mod:`mi_lib.training_log`), :func:`draw_log_series` - a training log's per-step
+  curves (e.g. the auto-mask share of the shipped checkpoints' pose stage, ``log_stage1.csv``).
 * :func:`draw_intervals` - differences between ablation rows with their bootstrap intervals over test rooms
   (:mod:`mi_lib.ablation_stats`).
 
@@ -25,6 +25,7 @@ import torch.nn.functional as F
 
 from ..metrics import (compute_ate, compute_depth_errors, evaluate_depth, median_scale,
                        relative_poses_to_trajectory, umeyama_alignment)
+from ..training_log import train_log_series
 from ..viz import colorize_depth, to_hwc
 from .common import image_array, sample_pair
 
@@ -196,30 +197,6 @@ def draw_trajectories(seqs, preds: dict, figsize=None):
 
 
 # ------------------------------------------------------------------------------------------- training logs
-def train_log_series(path, columns=("automask_frac",)) -> dict:
-    """The ``split == "train"`` rows of a training log CSV (:func:`mi_lib.training_log.read_log`) as arrays.
-
-    Returns {"step": (N,) int array, column: (N,) float array for each of ``columns``}, sorted by step. A resumed
-    run logs the steps between its last checkpoint and the stop twice; the later row of a step replaces the
-    earlier, as the resumed run replaced those weights. Raises ValueError if a column is missing or no train row.
-    """
-    from ..training_log import read_log
-    by_step = {}
-    for r in read_log(path):
-        if r.get("split") == "train" and "step" in r:
-            by_step[int(r["step"])] = r  # a later row of the same step wins
-    if not by_step:
-        raise ValueError(f"{path}: no train rows")
-    steps = sorted(by_step)
-    out = {"step": np.array(steps, dtype=int)}
-    for c in columns:
-        missing = [st for st in steps if c not in by_step[st]]
-        if missing:
-            raise ValueError(f"{path}: column {c!r} missing at step(s) {missing[:5]}")
-        out[c] = np.array([float(by_step[st][c]) for st in steps])
-    return out
-
-
 def draw_log_series(series: dict, column: str = "automask_frac", dashed=(), ylabel=None, title="", figsize=(7, 3.5)):
     """One line per run of ``series`` ({name: :func:`train_log_series` output}) of ``column`` against the step;
     runs named in ``dashed`` are drawn dashed. Each label gives the final value."""
