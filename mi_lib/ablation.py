@@ -125,23 +125,31 @@ def seed_models(token: str, out_dir, steps: int = 0, width_preset: str = "tiny",
     return models, cfg
 
 
-def run_seeds(seeds, out_dir="runs/ablation", eval_rooms: int = 32, eval_frames: int = 10, **kw) -> dict:
+def run_seeds(seeds, out_dir="runs/ablation", eval_rooms: int = 32, eval_frames: int = 10, pose_rooms: int = 4,
+              pose_frames: int = 12, **kw) -> tuple[dict, dict]:
     """Every row for every seed token (:func:`seed_models`), each scored per room on the same ``eval_rooms`` test
-    rooms (:func:`mi_lib.ablation_stats.scoring_config`). Returns {preset: [{room: errors} per seed]} and
-    "constant_depth": [{room: errors}] (the reference, once); also written to
-    ``out_dir``/ablation_seeds.json with the seed tokens."""
+    rooms (:func:`mi_lib.ablation_stats.scoring_config`) and as odometry on the same ``pose_rooms`` test sequences
+    of ``pose_frames`` frames (:func:`mi_lib.evaluate.evaluate_poses`: ATE, RPE m, RPE deg per frame). Returns
+    ({preset: [{room: errors} per seed]} plus "constant_depth": [{room: errors}] (the reference, once),
+    {preset: [pose errors per seed]}), both written to ``out_dir``/ablation_seeds.json ("per_room", "pose") with
+    the seed tokens."""
     from .ablation_stats import per_room, scoring_config
+    from .evaluate import evaluate_poses, synthetic_pose_sequences
     stats: dict = {p: [] for p, _, _ in ABLATION_ROWS}
+    pose: dict = {p: [] for p, _, _ in ABLATION_ROWS}
     for token in seeds:
         models, cfg = seed_models(token, out_dir, **kw)
         test = make_dataset(scoring_config(cfg, eval_rooms, eval_frames), "test")
+        seqs = synthetic_pose_sequences(scoring_config(cfg, pose_rooms), num_scenes=pose_rooms, frames=pose_frames)
         for preset, model in models.items():
             rooms, const = per_room(model, test)
             stats[preset].append(rooms)
+            pose[preset].append(evaluate_poses(model, seqs))
         stats["constant_depth"] = [const]  # the same for every model and seed: it depends on the GT only
-    write_json({"seeds": list(seeds), "eval_rooms": eval_rooms, "eval_frames": eval_frames, "per_room": stats},
+    write_json({"seeds": list(seeds), "eval_rooms": eval_rooms, "eval_frames": eval_frames, "per_room": stats,
+                "pose_rooms": pose_rooms, "pose_frames": pose_frames, "pose": pose},
                Path(out_dir) / "ablation_seeds.json")
-    return stats
+    return stats, pose
 
 
 def seed_run_dir(out_dir, preset: str, k: int) -> Path:
@@ -226,10 +234,13 @@ def main(argv=None) -> int:
         if bad:
             raise ValueError(f"--seeds takes non-negative integers, 'shipped' or 'shipped:<world>'; got "
                              f"{', '.join(bad)}")
-        stats = run_seeds(seeds, a.out, a.eval_rooms, a.eval_frames, steps=a.steps, width_preset=a.width,
-                          config=a.config, overrides=a.set)
+        stats, pose = run_seeds(seeds, a.out, a.eval_rooms, a.eval_frames, steps=a.steps, width_preset=a.width,
+                                config=a.config, overrides=a.set)
         print(f"Ablation over seeds {', '.join(seeds)}: each seed scored on the same {a.eval_rooms} test rooms")
         print(format_seed_table(stats, seeds=seeds))
+        print("Rotation error (RPE, deg per frame) on the same 4 test sequences, per seed (mi_lib.evaluate):")
+        for preset, vals in pose.items():
+            print(f"{preset:<16}" + " / ".join(f"{v['rpe_deg']:.3f}" for v in vals))
         shares = pose_stage_shares(a.out, seeds)
         if any(v is not None for vals in shares.values() for v in vals):
             print("Pose stage's final auto-mask share (last 250 steps), per seed (near 0.5: the pose trap):")

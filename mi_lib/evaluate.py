@@ -26,7 +26,8 @@ from .cli import user_errors
 from .data.registry import EvalProtocol, get_protocol
 from .metrics import average_errors, compute_ate, compute_rpe, evaluate_depth
 
-__all__ = ["Protocol", "protocol_for", "evaluate_depth_model", "evaluate_poses", "format_table", "main",
+__all__ = ["Protocol", "protocol_for", "evaluate_depth_model", "synthetic_pose_sequences", "evaluate_poses",
+           "format_table", "main",
            "TABLE_COLUMNS", "default_out"]
 
 TABLE_COLUMNS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
@@ -125,6 +126,18 @@ def odometry_rows(model, dataset, name: str, device="cpu") -> dict:
             if f"{short} {method}" in PAPER_TABLES["euroc_odometry"]:
                 rows[f"{short}: paper {method}"] = PAPER_TABLES["euroc_odometry"][f"{short} {method}"]
     return rows
+
+
+def synthetic_pose_sequences(cfg, num_scenes: int = 2, frames: int = 12, split: str = "test") -> list:
+    """Short synthetic sequences for :func:`mi_lib.evaluate.evaluate_poses`: per scene, the list of consecutive
+    samples with frame ids (0, 1) (sample j's target is frame j), at the model's resolution, trajectory mode and
+    trajectory parameters (``cfg.data.extra``, e.g. the recipe's ``stride: 1``: the motion per frame it trained on)."""
+    from .data.synthetic import SyntheticDataset
+    ds = SyntheticDataset(split=split, num_scenes=num_scenes, frames_per_scene=frames, height=cfg.data.height,
+                          width=cfg.data.width, mode=cfg.data.mode, frame_ids=(0, 1), seed=cfg.train.seed,
+                          **dict(cfg.data.extra or {}))
+    n = ds.targets_per_scene
+    return [[ds[i * n + j] for j in range(n)] for i in range(num_scenes)]
 
 
 @torch.no_grad()

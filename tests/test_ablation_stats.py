@@ -94,6 +94,12 @@ def test_seeds_cli_trains_each_seed_in_its_own_folder_and_scores_the_same_rooms(
     for preset, per_seed in saved["per_room"].items():
         assert len(per_seed) == (1 if preset == "constant_depth" else 2)
         assert all(set(d) == {"test-000", "test-001"} for d in per_seed)
+    # the odometry of every row and seed on the same test sequences (4 rooms of 12 frames)
+    assert (saved["pose_rooms"], saved["pose_frames"]) == (4, 12) and list(saved["pose"]) == list(saved["per_room"])[:4]
+    assert all(len(v) == 2 and all(np.isfinite(e["rpe_deg"]) and e["ate"] >= 0 for e in v)
+               for v in saved["pose"].values())
+    assert saved["pose"]["full"][0] != saved["pose"]["full"][1]
+    assert "Rotation error (RPE, deg per frame)" in text
     # different seeds are different random networks, so their rows differ; the table shows both seeds
     assert saved["per_room"]["full"][0] != saved["per_room"]["full"][1]
     assert "vs monodepth2" in text and "over 2 rooms" in text

@@ -7,7 +7,8 @@
   test sample (the notebook's widgets: :func:`mi_lib.lessons.widgets.figure_widget`).
 * :func:`versus_constant` - an honest sentence comparing an AbsRel with the constant-depth reference's (the log-depth
   spread that tells a collapsed, constant map is computed in the notebook).
-* :func:`pose_sequences`, :func:`trajectories`, :func:`draw_trajectories` - frame-to-frame odometry of short synthetic
+* :func:`pose_sequences` (:func:`mi_lib.evaluate.synthetic_pose_sequences`), :func:`trajectories`,
+  :func:`draw_trajectories` - frame-to-frame odometry of short synthetic
   test sequences (frame ids (0, 1)), chained as :func:`mi_lib.evaluate.evaluate_poses` chains them, Sim(3)-aligned
   (the notebook runs the models; the figure draws their trajectories).
 * :func:`train_log_series` (from :mod:`mi_lib.training_log`), :func:`draw_log_series` - a training log's per-step
@@ -25,6 +26,7 @@ import torch.nn.functional as F
 
 from ..metrics import (compute_ate, compute_depth_errors, evaluate_depth, median_scale,
                        relative_poses_to_trajectory, umeyama_alignment)
+from ..evaluate import synthetic_pose_sequences as pose_sequences
 from ..training_log import train_log_series
 from ..viz import colorize_depth, to_hwc
 from .common import image_array, sample_pair
@@ -131,18 +133,6 @@ def versus_constant(abs_rel: float, constant_abs_rel: float, name: str = "model"
 
 
 # ---------------------------------------------------------------------------------------------- odometry
-def pose_sequences(cfg, num_scenes: int = 2, frames: int = 12, split: str = "test") -> list:
-    """Short synthetic sequences for :func:`mi_lib.evaluate.evaluate_poses`: per scene, the list of consecutive
-    samples with frame ids (0, 1) (sample j's target is frame j), at the model's resolution, trajectory mode and
-    trajectory parameters (``cfg.data.extra``, e.g. the recipe's ``stride: 1``: the motion per frame it trained on)."""
-    from ..data.synthetic import SyntheticDataset
-    ds = SyntheticDataset(split=split, num_scenes=num_scenes, frames_per_scene=frames, height=cfg.data.height,
-                          width=cfg.data.width, mode=cfg.data.mode, frame_ids=(0, 1), seed=cfg.train.seed,
-                          **dict(cfg.data.extra or {}))
-    n = ds.targets_per_scene
-    return [[ds[i * n + j] for j in range(n)] for i in range(num_scenes)]
-
-
 @torch.no_grad()
 def trajectories(model, seq) -> tuple[np.ndarray, np.ndarray]:
     """(gt, pred) camera-to-world trajectories (N+1, 4, 4) of one sequence, chained from the frame-to-frame
