@@ -5,8 +5,8 @@ seeds each), from the scores and logs shipped in ``mi_lib/checkpoints/seeds/<wor
   (``python -m mi_lib.ablation --seeds shipped,1,2 ... --ship mi_lib/checkpoints/seeds/walkthrough``; the hand-held
   world: ``--seeds shipped:handheld,1,2 --set data.mode=handheld ... --ship mi_lib/checkpoints/seeds/handheld``).
 * :func:`seed_stage1_logs` - every seed's pose-stage log (seed "shipped": beside the shipped checkpoint).
-* :func:`draw_seed_spread` - each row's AbsRel per seed against the constant, and every seed's pose-stage
-  auto-mask share.
+* :func:`draw_seed_spread` - each row's AbsRel (and rotation error) per seed against the constant, and every seed's
+  pose-stage auto-mask share.
 
 The statistics themselves (seed mean and spread, the paired bootstrap over rooms) are written in the notebook and
 checked against :mod:`mi_lib.ablation_stats`. Figures are created with pyplot and returned; nothing is shown.
@@ -54,27 +54,38 @@ def seed_stage1_logs(world: str, seeds, rows) -> dict:
     return out
 
 
-def draw_seed_spread(seed_means: dict, constant: float, logs: dict, residual=(), figsize=(12, 3.8)):
-    """Left: each row's AbsRel (mean over test rooms) per seed (dots) and its mean over seeds (bar: a short line), the constant
-    reference dashed. Right: the pose-stage auto-mask share of every seed against the step, one colour per row,
-    rows with a residual pose block (``residual``) solid, the others dashed.
+def draw_seed_spread(seed_means: dict, constant: float, logs: dict, residual=(), rpe=None, figsize=(12, 3.8)):
+    """Left: each row's AbsRel (mean over test rooms) per seed (dots) and its mean over seeds (a short line), the
+    constant reference dashed. Middle (with ``rpe``): each row's rotation error per seed alike. Right: the
+    pose-stage auto-mask share of every seed against the step, one colour per row, rows with a residual pose block
+    (``residual``) solid, the others dashed.
 
-    seed_means: {row: [AbsRel per seed]}; logs: {row: [series per seed]} (:func:`seed_stage1_logs`).
+    seed_means: {row: [AbsRel per seed]}; rpe: {row: [RPE, deg per frame, per seed]} or None; logs: {row: [series
+    per seed]} (:func:`seed_stage1_logs`).
     """
     import matplotlib.pyplot as plt
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=figsize, gridspec_kw={"width_ratios": [1, 1.4]})
-    names = list(seed_means)
-    for x, n in enumerate(names):
-        v = np.asarray(seed_means[n])  # (seeds,)
-        ax.hlines(v.mean(), x - 0.3, x + 0.3, color=f"C{x + 1}", lw=3, alpha=0.6)
-        ax.plot(np.full(len(v), x) + np.linspace(-0.12, 0.12, len(v)), v, "o", color=f"C{x + 1}")
+    panels = [seed_means] if rpe is None else [seed_means, rpe]
+    fig, axes = plt.subplots(1, len(panels) + 1, figsize=figsize,
+                             gridspec_kw={"width_ratios": [1] * len(panels) + [1.4]})
+    for ax, values in zip(axes, panels):
+        names = list(values)
+        for x, n in enumerate(names):
+            v = np.asarray(values[n])  # (seeds,)
+            ax.hlines(v.mean(), x - 0.3, x + 0.3, color=f"C{x + 1}", lw=3, alpha=0.6)
+            ax.plot(np.full(len(v), x) + np.linspace(-0.12, 0.12, len(v)), v, "o", color=f"C{x + 1}")
+        ax.set_xticks(range(len(names)), names)
+    ax = axes[0]
     ax.axhline(constant, color="k", ls="--", lw=1, label=f"constant depth ({constant:.3f})")
     lo = min(min(v) for v in seed_means.values())
     ax.set_ylim(lo - 0.03, constant + 0.015)
-    ax.set_xticks(range(len(names)), names)
     ax.set_ylabel("AbsRel (mean over test rooms)")
     ax.set_title("each seed (dots) and the mean over seeds (line)", fontsize=10)
     ax.legend(fontsize=8, loc="lower left")
+    if rpe is not None:
+        axes[1].set_ylim(0, 1.15 * max(max(v) for v in rpe.values()))
+        axes[1].set_ylabel("RPE (deg per frame)")
+        axes[1].set_title("rotation error of each seed", fontsize=10)
+    bx = axes[-1]
     for x, n in enumerate(logs):
         for k, s in enumerate(logs[n]):
             bx.plot(s["step"], s["automask_frac"], color=f"C{x + 1}", lw=1, alpha=0.8,
