@@ -15,11 +15,13 @@ from mi_lib.ablation_stats import per_room, scoring_config  # noqa: E402
 from mi_lib.checkpoint import load_pretrained  # noqa: E402
 from mi_lib.config import resolve  # noqa: E402
 from mi_lib.data.loader import make_dataset  # noqa: E402
+from mi_lib.evaluate import evaluate_poses, synthetic_pose_sequences  # noqa: E402
 from mi_lib.lessons import n08_seeds as LS  # noqa: E402
 from mi_lib.training_log import read_log  # noqa: E402
 
 ROWS = [p for p, _, _ in ABLATION_ROWS]
-WORLDS = {"walkthrough": ("shipped", [])}  # world -> (the shipped rows' seed token, overrides of the recipe)
+# world -> (the shipped rows' seed token, overrides of the recipe)
+WORLDS = {"walkthrough": ("shipped", []), "handheld": ("shipped:handheld", ["data.mode=handheld"])}
 
 
 @pytest.mark.parametrize("world", list(WORLDS))
@@ -32,7 +34,10 @@ def test_shipped_scores_cover_every_row_and_seed_on_the_same_rooms(world):
     for row, per_seed in s["per_room"].items():
         assert len(per_seed) == (1 if row == "constant_depth" else 3), row
         assert all(set(d) == rooms for d in per_seed), row
-        assert all(0 < e["abs_rel"] < 1 for d in per_seed for e in d.values()), row
+        # positive and finite (a hand-held room facing a near wall scores 1.16 even for the constant)
+        assert all(0 < e["abs_rel"] < 2 for d in per_seed for e in d.values()), row
+    assert (s["pose_rooms"], s["pose_frames"]) == (4, 12) and list(s["pose"]) == ROWS
+    assert all(len(v) == 3 and all(0 < e["rpe_deg"] < 10 and e["ate"] > 0 for e in v) for v in s["pose"].values())
     # three different trainings: no two seeds of a row score alike
     for row in ROWS:
         v = [tuple(d[r]["abs_rel"] for r in sorted(rooms)) for d in s["per_room"][row]]
@@ -70,11 +75,15 @@ def test_the_shipped_seeds_scores_are_the_shipped_models(world):
     for got, want in ((rooms, s["per_room"]["full"][0]), (const, s["per_room"]["constant_depth"][0])):
         assert set(got) == set(want)
         assert max(abs(got[r][m] - want[r][m]) for r in got for m in ("abs_rel", "rmse", "a1")) < 1e-6
+    seqs = synthetic_pose_sequences(scoring_config(cfg, s["pose_rooms"]), s["pose_rooms"], s["pose_frames"])
+    got = evaluate_poses(model, seqs)
+    assert max(abs(got[m] - s["pose"]["full"][0][m]) for m in ("ate", "rpe_m", "rpe_deg")) < 1e-6
 
 
-def test_seed_logs_and_the_figure():
-    s = LS.load_seed_scores("walkthrough")
-    logs = LS.seed_stage1_logs("walkthrough", s["seeds"], ROWS)
+@pytest.mark.parametrize("world", list(WORLDS))
+def test_seed_logs_and_the_figure(world):
+    s = LS.load_seed_scores(world)
+    logs = LS.seed_stage1_logs(world, s["seeds"], ROWS)
     assert list(logs) == ROWS and all(len(v) == 3 for v in logs.values())
     assert all(int(x["step"][-1]) == 3000 and x["automask_frac"].shape == x["step"].shape
                for v in logs.values() for x in v)
@@ -84,6 +93,13 @@ def test_seed_logs_and_the_figure():
     assert len(bx.get_lines()) == 12 and sum(ln.get_linestyle() == "--" for ln in bx.get_lines()) == 6
     assert len(ax.collections) == 4  # one mean line per row
     assert [len(ln.get_xdata()) for ln in ax.get_lines()][:4] == [3] * 4  # three seeds per row
+    fig.canvas.draw()
+    plt.close(fig)
+    rpe = {r: [e["rpe_deg"] for e in s["pose"][r]] for r in ROWS}
+    fig = LS.draw_seed_spread(means, 0.23, logs, residual=("rp", "full"), rpe=rpe, figsize=(10, 3))
+    ax, cx, bx = fig.axes
+    assert len(cx.collections) == 4 and len(bx.get_lines()) == 12
+    assert np.allclose(cx.get_lines()[3].get_ydata(), rpe["full"])  # the dots are the seeds' RPE
     fig.canvas.draw()
     plt.close(fig)
 
