@@ -205,6 +205,31 @@ def ship_seeds(out_dir, seeds, dst, command: str) -> Path:
     return Path(dst)
 
 
+def _seeds_main(a: argparse.Namespace, argv_used) -> int:
+    """``--seeds``: train (resumably) and score every seed, print the seed table, every seed's rotation error and
+    pose-stage auto-mask share; with ``--ship``, copy the scores and logs (the command line ``argv_used`` beside)."""
+    from .ablation_stats import format_seed_table
+    seeds = [s for s in a.seeds.split(",") if s]
+    bad = [s for s in seeds if not (s == "shipped" or s.startswith("shipped:") or s.isdigit())]
+    if bad:
+        raise ValueError(f"--seeds takes non-negative integers, 'shipped' or 'shipped:<world>'; got {', '.join(bad)}")
+    stats, pose = run_seeds(seeds, a.out, a.eval_rooms, a.eval_frames, steps=a.steps, width_preset=a.width,
+                            config=a.config, overrides=a.set)
+    print(f"Ablation over seeds {', '.join(seeds)}: each seed scored on the same {a.eval_rooms} test rooms")
+    print(format_seed_table(stats, seeds=seeds))
+    print("Rotation error (RPE, deg per frame) on the same 4 test sequences, per seed (mi_lib.evaluate):")
+    for preset, vals in pose.items():
+        print(f"{preset:<16}" + " / ".join(f"{v['rpe_deg']:.3f}" for v in vals))
+    shares = pose_stage_shares(a.out, seeds)
+    if any(v is not None for vals in shares.values() for v in vals):
+        print("Pose stage's final auto-mask share (last 250 steps), per seed (near 0.5: the pose trap):")
+        for preset, vals in shares.items():
+            print(f"{preset:<16}" + " / ".join("-" if v is None else f"{v:.2f}" for v in vals))
+    if a.ship:
+        print(f"shipped to {ship_seeds(a.out, seeds, a.ship, 'python -m mi_lib.ablation ' + ' '.join(argv_used))}")
+    return 0
+
+
 @user_errors
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m mi_lib.ablation", description=__doc__.splitlines()[0])
@@ -228,28 +253,7 @@ def main(argv=None) -> int:
                    "and each trained seed's logs into DIR (e.g. mi_lib/checkpoints/seeds/walkthrough)")
     a = p.parse_args(argv)
     if a.seeds:
-        from .ablation_stats import format_seed_table
-        seeds = [s for s in a.seeds.split(",") if s]
-        bad = [s for s in seeds if not (s == "shipped" or s.startswith("shipped:") or s.isdigit())]
-        if bad:
-            raise ValueError(f"--seeds takes non-negative integers, 'shipped' or 'shipped:<world>'; got "
-                             f"{', '.join(bad)}")
-        stats, pose = run_seeds(seeds, a.out, a.eval_rooms, a.eval_frames, steps=a.steps, width_preset=a.width,
-                                config=a.config, overrides=a.set)
-        print(f"Ablation over seeds {', '.join(seeds)}: each seed scored on the same {a.eval_rooms} test rooms")
-        print(format_seed_table(stats, seeds=seeds))
-        print("Rotation error (RPE, deg per frame) on the same 4 test sequences, per seed (mi_lib.evaluate):")
-        for preset, vals in pose.items():
-            print(f"{preset:<16}" + " / ".join(f"{v['rpe_deg']:.3f}" for v in vals))
-        shares = pose_stage_shares(a.out, seeds)
-        if any(v is not None for vals in shares.values() for v in vals):
-            print("Pose stage's final auto-mask share (last 250 steps), per seed (near 0.5: the pose trap):")
-            for preset, vals in shares.items():
-                print(f"{preset:<16}" + " / ".join("-" if v is None else f"{v:.2f}" for v in vals))
-        if a.ship:
-            argv_used = sys.argv[1:] if argv is None else argv
-            print(f"shipped to {ship_seeds(a.out, seeds, a.ship, 'python -m mi_lib.ablation ' + ' '.join(argv_used))}")
-        return 0
+        return _seeds_main(a, sys.argv[1:] if argv is None else argv)
     if a.ship:
         raise ValueError("--ship copies the scores of --seeds: give --seeds too")
     if a.shipped and a.table == 1:
