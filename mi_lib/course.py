@@ -18,12 +18,18 @@ markdown), indented as the region was, and every output is cleared.
 * :func:`student_source`, :func:`student_notebook` - the transformation.
 * :func:`exercises` - the exercise table of a notebook (the README's table; ``python -m mi_lib.course list``).
 * :func:`write_student_edition` - ``make student``: every notebook into a folder outside git, written atomically.
-* :func:`graded_results` - run a notebook with errors allowed and say which graded cells failed (the test that each
-  check really checks something: all fail in the student edition, all pass in the stored one).
+* :func:`graded_results` - run a notebook with errors allowed and say which graded cells failed (``make test-all``
+  runs the student edition through it: every check fails there).
+* :func:`check_failure_reasons` - the same promise without running anything (``make test``): why each graded check
+  must fail in the student edition, read off the cells' syntax (a name only the solution binds, read unconditionally).
+* :func:`cell_slice` - the earlier cells a cell needs (the ones binding the names it reads, transitively), so a test
+  can run one widget cell and its set-up instead of the whole notebook (the browser test).
 """
 from __future__ import annotations
 
 import argparse
+import ast
+import builtins
 import copy
 import json
 import os
@@ -34,7 +40,7 @@ from pathlib import Path
 from .cli import user_errors
 
 __all__ = ["BEGIN", "END", "student_source", "student_notebook", "exercises", "write_student_edition",
-           "graded_results", "main"]
+           "graded_results", "check_failure_reasons", "cell_slice", "cell_seconds", "main"]
 
 BEGIN, END = "### BEGIN SOLUTION", "### END SOLUTION"
 MD_BEGIN, MD_END = "=== BEGIN SOLUTION ===", "=== END SOLUTION ==="
@@ -76,14 +82,16 @@ def student_source(source: str, markdown: bool = False) -> str:
 
 
 def student_notebook(nb: dict) -> dict:
-    """A copy of notebook ``nb`` (nbformat 4 dict) with solutions stubbed (solution cells only) and outputs
-    cleared."""
+    """A copy of notebook ``nb`` (nbformat 4 dict) with solutions stubbed (solution cells only), outputs and
+    execution records cleared, and the stored widget state dropped (it holds the instructor's rendered outputs)."""
     nb = copy.deepcopy(nb)
+    nb.get("metadata", {}).pop("widgets", None)
     for cell in nb["cells"]:
         if _meta(cell).get("solution"):
             cell["source"] = student_source(_src(cell), markdown=cell["cell_type"] == "markdown")
         if cell["cell_type"] == "code":
             cell["outputs"], cell["execution_count"] = [], None
+            cell.get("metadata", {}).pop("execution", None)
     return nb
 
 
@@ -143,6 +151,164 @@ def graded_results(path: Path, timeout: int = 600, cwd: Path | None = None) -> d
                    resources={"metadata": {"path": str(cwd or Path(path).parent)}}).execute()
     return {_meta(c)["grade_id"]: not any(o.get("output_type") == "error" for o in c.get("outputs", []))
             for c in nb.cells if c.cell_type == "code" and _meta(c).get("grade")}
+
+
+# --- reading cells without running them: names bound and read (the graded-check proof, the browser test's slice) ---
+
+def _python(source: str) -> ast.Module:
+    """A code cell's source parsed as the kernel runs it (IPython magics and ``!`` lines turned into calls)."""
+    from IPython.core.inputtransformer2 import TransformerManager  # IPython: the kernel's own transformer
+    return ast.parse(TransformerManager().transform_cell(source))
+
+
+def _bound(tree: ast.Module) -> set[str]:
+    """Names a cell binds in the notebook's namespace: module-level assignments, defs, imports, loop and with
+    targets (function bodies bind locals, not notebook names)."""
+    out, todo = set(), list(tree.body)
+    while todo:
+        node = todo.pop()
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            out.add(node.name)
+            continue
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            out.update((a.asname or a.name).split(".")[0] for a in node.names)
+            continue
+        if isinstance(node, ast.Name) and isinstance(node.ctx, (ast.Store, ast.Del)):
+            out.add(node.id)
+        if isinstance(node, ast.Lambda):
+            continue
+        todo.extend(ast.iter_child_nodes(node))
+    return out
+
+
+def _read(tree: ast.AST) -> set[str]:
+    """Every name a cell reads anywhere (function bodies included: they read the notebook's names when called)."""
+    return {n.id for n in ast.walk(tree) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Load)}
+
+
+def _unconditional_reads(stmt: ast.stmt) -> tuple[set[str], set[str]]:
+    """(names read, names called) by ``stmt`` on every path through it: not inside a function, lambda or class
+    body, an ``if``/``while`` branch, a ``try`` that catches, a conditional expression's branches, a boolean
+    operator's later operands or an assert's message. ``for`` bodies and comprehension elements count (the checks
+    loop over cases that exist); so does a ``try`` with only a ``finally`` (it re-raises)."""
+    reads, calls = set(), set()
+
+    def visit(node):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef, ast.Lambda)):
+            return
+        if isinstance(node, ast.Try):
+            return None if node.handlers else [visit(n) for n in node.body]
+        if isinstance(node, (ast.If, ast.While, ast.IfExp)):
+            return visit(node.test)
+        if isinstance(node, ast.BoolOp):
+            return visit(node.values[0])
+        if isinstance(node, ast.Assert):
+            return visit(node.test)
+        if isinstance(node, ast.Name) and isinstance(node.ctx, ast.Load):
+            reads.add(node.id)
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name):
+            calls.add(node.func.id)
+        for child in ast.iter_child_nodes(node):
+            visit(child)
+
+    visit(stmt)
+    return reads, calls
+
+
+def _stubbed_functions(tree: ast.Module) -> set[str]:
+    """Top-level functions whose body reaches ``raise NotImplementedError()`` before any ``return``: calling one
+    raises (the student edition's stub inside a ``def``)."""
+    out = set()
+    for node in tree.body:
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            for stmt in node.body:
+                if isinstance(stmt, ast.Return):
+                    break
+                if isinstance(stmt, ast.Raise) and "NotImplementedError" in ast.unparse(stmt):
+                    out.add(node.name)
+                    break
+    return out
+
+
+def check_failure_reasons(nb: dict) -> dict[str, str | None]:
+    """{grade_id: why the check must fail in the student edition, or None when its syntax does not prove it}.
+
+    A check fails there when one of its statements reads, on every path (see :func:`_unconditional_reads`), a
+    name that only the solution binds (unbound in the student edition: NameError) or calls a function whose body
+    the edition stubs (NotImplementedError) - unless an earlier cell outside the solution, or the check itself
+    before that statement, binds the name. ``make test-all`` confirms the proof by running the student edition."""
+    student, out = student_notebook(nb), {}
+    code = {i: c for i, c in enumerate(nb["cells"]) if c["cell_type"] == "code"}
+    trees = {i: _python(_src(c)) for i, c in code.items()}
+    student_trees = {i: _python(_src(student["cells"][i])) for i in code}
+    for ex in exercises(nb):
+        s, c = ex["solution"], ex["check"]
+        if c is None or s not in code:
+            continue
+        elsewhere = set().union(*(_bound(trees[i]) for i in code if i < c and i != s))
+        removed = _bound(trees[s]) - _bound(student_trees[s]) - elsewhere
+        stubbed = _stubbed_functions(student_trees[s]) - (elsewhere - _bound(student_trees[s]))
+        reason, bound_here = None, set()
+        for stmt in trees[c].body:
+            reads, calls = _unconditional_reads(stmt)
+            hit = sorted((reads & removed) - bound_here)
+            called = sorted((calls & stubbed) - bound_here)
+            if hit or called:
+                reason = (f"reads {hit[0]} (bound only by the solution)" if hit else
+                          f"calls {called[0]} (stubbed in the student edition)")
+                break
+            bound_here |= _bound(ast.Module(body=[stmt], type_ignores=[]))
+        out[ex["id"]] = reason
+    return out
+
+
+def cell_slice(nb: dict, index: int) -> list[int]:
+    """The code cells to run, in order, so that cell ``index`` finds every notebook name it reads: walking back,
+    each cell that binds a name still needed (or changes it in place: ``x[k] = ...``, ``x.update(...)`` read ``x``
+    too) joins, and the names it reads become needed. The first code cell (imports, settings) always joins."""
+    cells = nb["cells"]
+    code = [i for i, c in enumerate(cells[:index]) if c["cell_type"] == "code"]
+    needed = _read(_python(_src(cells[index]))) - set(dir(builtins))
+    picked = []
+    for i in reversed(code):
+        tree = _python(_src(cells[i]))
+        bound, read = _bound(tree), _read(tree)
+        changed = {n for n in read & needed if _changes_in_place(tree, n)}
+        if (bound | changed) & needed or i == code[0]:
+            picked.append(i)
+            needed = (needed - bound) | (read - set(dir(builtins)))
+    return sorted(picked) + [index]
+
+
+def _changes_in_place(tree: ast.Module, name: str) -> bool:
+    """Whether a module-level statement of ``tree`` changes ``name``'s object: an item or attribute assigned, or
+    a method called as a statement (``x.append(...)``)."""
+    for stmt in tree.body:
+        targets = stmt.targets if isinstance(stmt, ast.Assign) else [getattr(stmt, "target", None)]
+        for t in targets:
+            while isinstance(t, (ast.Subscript, ast.Attribute)):
+                t = t.value
+                if isinstance(t, ast.Name) and t.id == name:
+                    return True
+        if isinstance(stmt, ast.Expr) and isinstance(stmt.value, ast.Call):
+            f = stmt.value.func
+            while isinstance(f, ast.Attribute):
+                f = f.value
+            if isinstance(f, ast.Name) and f.id == name and isinstance(stmt.value.func, ast.Attribute):
+                return True
+    return False
+
+
+def cell_seconds(cell: dict) -> float:
+    """How long a stored, executed code cell took (its ``metadata.execution`` record; 0 when absent)."""
+    from datetime import datetime
+    rec = cell.get("metadata", {}).get("execution", {})
+    try:
+        t0, t1 = (datetime.fromisoformat(rec[k].replace("Z", "+00:00"))
+                  for k in ("iopub.execute_input", "shell.execute_reply"))
+    except (KeyError, ValueError):
+        return 0.0
+    return max(0.0, (t1 - t0).total_seconds())
 
 
 @user_errors
