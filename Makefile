@@ -4,11 +4,15 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 NBVAL  := --nbval --nbval-current-env --nbval-sanitize-with notebooks/sanitize.cfg
 
-.PHONY: setup demo test nbval test-newcomer unit unit-fast lab browser bench gpu-check notebooks student clean
+.PHONY: setup demo test test-all nbval test-newcomer unit unit-fast lab browser bench gpu-check notebooks student lock clean
 
-$(STAMP): pyproject.toml
+## the versions the tests passed with (make lock writes it); CONSTRAINTS= installs the newest that pyproject allows
+CONSTRAINTS ?= constraints.txt
+PIN = $(if $(CONSTRAINTS),-c $(CONSTRAINTS),)
+
+$(STAMP): pyproject.toml $(wildcard $(CONSTRAINTS))
 	@test -x $(PY) || python3 -m venv $(VENV)
-	$(PY) -m pip install -q -e ".[dev]"
+	$(PY) -m pip install -q $(PIN) -e ".[dev]"
 	$(PY) -m ipykernel install --sys-prefix --name python3 >/dev/null
 	@touch $(STAMP)
 
@@ -18,18 +22,25 @@ setup: $(STAMP)
 demo: $(STAMP)
 	$(PY) -m mi_lib.demo
 
-## every test: unit tests (the real-browser run of every notebook and the student-edition run included: `browser`
-## installs chromium where it can), then the notebooks under nbval as a user's clone sees them (the newcomer check).
+## every test, the course executed once (issue 33): the unit tests (the real-browser test opens every notebook and
+## moves one widget each; the student edition is built and checked without running it), then the notebooks under
+## nbval as a user's clone sees them (the newcomer check: the one full execution of the course).
 ## JOBS pytest-xdist workers (2: this machine's cores; JOBS=0 runs in one process). One torch/OpenMP thread per
 ## process: the tests and notebooks set it themselves, OMP_NUM_THREADS=1 covers the CLIs the tests start.
-## --dist load: each test goes to the next free worker (a worker that runs browser tests starts its own JupyterLab
-## and Chromium). Measured on the 2-core CPU: 10.6 min with -n 2, 11.6 with -n 3, 11.6-12.7 with the browser test
-## pinned to one worker (--dist loadgroup), about 22 in one process.
+## --dist worksteal: an idle worker takes queued tests from a busy one, so both finish together; --durations=10
+## prints the ten slowest. Tests marked course_rerun (the course run again) are make test-all's.
 JOBS ?= 2
 XDIST = $(if $(filter 0,$(JOBS)),,-n $(JOBS))
 test: $(STAMP) browser
-	OMP_NUM_THREADS=1 $(PY) -m pytest -q -p no:cacheprovider $(XDIST) --dist load tests
+	OMP_NUM_THREADS=1 $(PY) -m pytest -q -p no:cacheprovider $(XDIST) --dist worksteal --durations=10 \
+	  -m "not course_rerun" tests
 	$(MAKE) --no-print-directory test-newcomer
+
+## make test, then the course run twice more (what .ci/run runs): every notebook Run-All in Chromium with every
+## widget moved, and the student edition executed to show every graded check fails there
+test-all: test
+	OMP_NUM_THREADS=1 $(PY) -m pytest -q -p no:cacheprovider $(XDIST) --dist worksteal --durations=10 \
+	  -m course_rerun tests
 
 ## the notebooks under nbval in place (the repository's copy, the shared folder visible): what `make notebooks` wrote
 nbval: $(STAMP)
@@ -43,15 +54,15 @@ test-newcomer: $(STAMP)
 	@d=$$(mktemp -d) && trap 'rm -rf "$$d"' EXIT && mkdir -p "$$d/clone" && cp -r notebooks "$$d/clone/" && \
 	  echo "newcomer check: notebooks from $$d/clone (nothing beside it), MI_LIB_SHARED=none" && \
 	  MI_LIB_SHARED=none OMP_NUM_THREADS=1 $(abspath $(PY)) -m pytest -q -p no:cacheprovider $(XDIST) --dist loadscope \
-	    --rootdir "$$d/clone" --nbval --nbval-current-env --nbval-sanitize-with "$$d/clone/notebooks/sanitize.cfg" \
+	    --durations=5 --rootdir "$$d/clone" --nbval --nbval-current-env --nbval-sanitize-with "$$d/clone/notebooks/sanitize.cfg" \
 	    "$$d/clone/notebooks"
 
 unit: $(STAMP)
-	$(PY) -m pytest -q $(XDIST) --dist load tests
+	$(PY) -m pytest -q $(XDIST) --dist worksteal tests
 
 ## the quick tier: every unit test not marked slow (tests/conftest.py lists the slow ones); make test runs all
 unit-fast: $(STAMP)
-	$(PY) -m pytest -q -p no:cacheprovider $(XDIST) --dist load -m "not slow" tests
+	$(PY) -m pytest -q -p no:cacheprovider $(XDIST) --dist worksteal -m "not slow and not course_rerun" tests
 
 ## JupyterLab on the course notebooks; --allow-root: it runs in a root container too (a no-op for other users).
 ## Extra options: make lab LAB_ARGS="--no-browser --port 8890"
@@ -61,7 +72,7 @@ lab: $(STAMP)
 ## what tests/test_browser.py needs: playwright in the venv (pip) and Debian's chromium (apt-get, as root only);
 ## where they cannot be installed it says so in one line and exits 0 (the browser test then skips)
 browser: $(STAMP)
-	@$(PY) -c "import playwright" 2>/dev/null || $(PY) -m pip install -q playwright >/dev/null 2>&1 || true
+	@$(PY) -c "import playwright" 2>/dev/null || $(PY) -m pip install -q $(PIN) playwright >/dev/null 2>&1 || true
 	@command -v chromium >/dev/null || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null && \
 	  apt-get update -qq >/dev/null 2>&1 && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null 2>&1; } || true
 	@miss=""; $(PY) -c "import playwright" 2>/dev/null || miss="playwright (pip install playwright)"; \
@@ -85,6 +96,13 @@ notebooks: $(STAMP)
 ## the student edition: every notebook with its exercise solutions removed and outputs cleared (runs/ is not in git)
 student: $(STAMP)
 	$(PY) -m mi_lib.course student --src notebooks --out runs/student
+
+## write constraints.txt: every package of .venv at its installed version (run after make test-all passed)
+lock: $(STAMP)
+	@{ echo "# The versions make test-all passed with; written by make lock ($$(date -u +%Y-%m-%d), $$($(PY) -V))."; \
+	  echo "# make setup installs with -c constraints.txt; make setup CONSTRAINTS= takes the newest pyproject allows."; \
+	  $(PY) -m pip freeze --exclude-editable | grep -v "^-e "; } > constraints.txt.tmp && mv constraints.txt.tmp constraints.txt
+	@echo "constraints.txt: $$(grep -vc '^#' constraints.txt) packages pinned"
 
 clean:
 	rm -rf runs .pytest_cache

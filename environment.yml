@@ -1,4 +1,5 @@
-# Conda environment for MonoIndoor Lab. The dependencies mirror pyproject.toml (a test checks they agree).
+# Conda environment for MonoIndoor Lab. The dependencies mirror pyproject.toml, installed at the versions of
+# constraints.txt (the lock file `make lock` writes; tests/test_project.py checks all three agree).
 name: monoindoor-lab
 channels:
   - conda-forge
@@ -26,4 +27,5 @@ dependencies:
       - evo>=1.25
       - playwright>=1.40
       - pytest-xdist>=3.5
+      - -c constraints.txt
       - -e .[dev]

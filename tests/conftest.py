@@ -47,3 +47,10 @@ def pytest_collection_modifyitems(config, items):
         name = getattr(item, "originalname", None) or item.name
         if item.path.name in _SLOW_MODULES or name in _SLOW_TESTS or item.path.suffix == ".ipynb":
             item.add_marker(pytest.mark.slow)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """Keep each phase's report on the test item (tests/test_browser.py's page fixture screenshots a failed test)."""
+    rep = (yield).get_result()
+    setattr(item, f"rep_{rep.when}", rep)

@@ -1,19 +1,27 @@
-"""The course in a real browser (issue 14): JupyterLab in headless Chromium runs every notebook and moves every widget.
+"""The course in a real browser (issues 14, 33): JupyterLab in headless Chromium opens every notebook, runs one
+widget and its set-up, and moves the widget's control.
 
-For each stored notebook the test opens a copy in JupyterLab (a temporary folder: JupyterLab autosaves, so the stored
-notebooks are never touched), clears the outputs, runs all cells and checks that no output shows an error and that
-every widget view rendered. Then, for every cell that displays ipywidgets controls, it moves the cell's first control
-(a slider: ArrowRight on its handle, ArrowLeft at the maximum; a dropdown: the next option; toggle buttons: another
-button; a checkbox: a click) and waits until the cell's output area, screenshotted with its controls masked, changed.
-Only the standard ipywidgets DOM is used (controls, an Image or an Output area), never how a lesson builds its widget;
-the cells found in the browser must be the cells whose stored widget state holds a control.
+What only a browser can show, for each stored notebook (`make test`): JupyterLab starts and opens a copy of it (a
+temporary folder: JupyterLab autosaves, so the stored notebooks are never touched); its stored outputs, as a reader
+sees them without a kernel, show no error; then its outputs are cleared and only its cheapest widget cell runs, with
+the cells it needs (:func:`mi_lib.course.cell_slice`: the earlier cells binding the names it reads, transitively;
+cheapest by the stored cells' run times); the widget renders, its first control moves (a slider: ArrowRight on its
+handle, ArrowLeft at the maximum; a dropdown: the next option; toggle buttons: another button; a checkbox: a click)
+and the cell's output area, screenshotted with its controls masked, changes; no output shows an error and the page
+logs no error. The whole course runs once per `make test`, in the nbval run, not here.
+
+`make test-all` (what `.ci/run` runs) adds the full run, marked `course_rerun`: Run All Cells of every notebook and
+every widget moved (27), the cells found in the browser equal to the cells whose stored widget state holds a control.
+Only the standard ipywidgets DOM is used (controls, an Image or an Output area), never how a lesson builds its widget.
 
 Needs Debian's `chromium` and the `playwright` package (`make browser` installs both); the module skips otherwise.
-MI_BROWSER_SHOTS=<folder> keeps a screenshot of each widget's output area after its move.
-Time: the notebooks' own run time plus about 10 s per widget (all ten: about 15-25 min on a shared 2-core CPU).
+MI_BROWSER_SHOTS=<folder> keeps a screenshot of each widget's output area after its move; a failing test keeps a
+screenshot of its page in MI_BROWSER_FAILED (default runs/browser_failed/, outside git) and names it.
+Time on the 2-core CPU: about 4 minutes of one core for the ten notebooks here (`make test`); the full run about 11.
 """
 import json
 import os
+import re
 import secrets
 import shutil
 import socket
@@ -24,6 +32,8 @@ import urllib.request
 from pathlib import Path
 
 import pytest
+
+from mi_lib.course import cell_seconds, cell_slice
 
 CHROMIUM = shutil.which("chromium")
 try:
@@ -38,7 +48,7 @@ if _MISSING:
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))
 SERVER_TIMEOUT_S = 120  # JupyterLab answering / a kernel starting
-RUN_TIMEOUT_S = 360  # Run All Cells of one notebook
+RUN_TIMEOUT_S = 360  # Run All Cells of one notebook, or one widget's slice
 REDRAW_TIMEOUT_S = 120  # one widget redrawing after its control moved
 SETTLE_TIMEOUT_S = 30  # an output area holding still (images loaded, views rendered)
 
@@ -162,15 +172,32 @@ def browser():
         b.close()
 
 
+#: console errors a JupyterLab page logs by itself in this closed sandbox (no internet): not the course's
+BENIGN_CONSOLE = ("Failed to load resource", "net::ERR_", "favicon")
+
+
 @pytest.fixture
-def page(lab, browser):
-    """A fresh browser page; afterwards every kernel the test started is shut down (REST, not the page)."""
+def page(lab, browser, request):
+    """A fresh browser page that records page and console errors; a failing test leaves a screenshot of it in
+    MI_BROWSER_FAILED; afterwards every kernel the test started is shut down (REST, not the page)."""
     context = browser.new_context(viewport={"width": 1400, "height": 1000})
     pg = context.new_page()
     pg.set_default_timeout(SERVER_TIMEOUT_S * 1000)
-    pg.page_errors = []
+    pg.page_errors, pg.console_errors = [], []
     pg.on("pageerror", lambda e: pg.page_errors.append(str(e)))
+    pg.on("console", lambda m: pg.console_errors.append(m.text) if m.type == "error" and not any(
+        b in m.text for b in BENIGN_CONSOLE) else None)
     yield pg
+    call = getattr(request.node, "rep_call", None)
+    if call is not None and call.failed:
+        folder = Path(os.environ.get("MI_BROWSER_FAILED", ROOT / "runs" / "browser_failed"))
+        folder.mkdir(parents=True, exist_ok=True)
+        shot = folder / f"{request.node.name.replace('/', '_')}.png"
+        try:
+            pg.screenshot(path=str(shot), full_page=True)
+            print(f"browser test failed: screenshot of the page in {shot}")
+        except Exception as e:  # the page itself may be gone
+            print(f"browser test failed: no screenshot ({e})")
     context.close()
     for s in _api(lab, "GET", "/api/sessions"):
         _api(lab, "DELETE", f"/api/sessions/{s['id']}")
@@ -327,8 +354,66 @@ def _check_redraw(page, path: str, index: int, shots: Path = None):
     _assert_no_problems(page, path, f"after moving the {what} of cell {index}")
 
 
+#: an ipywidgets control the test can move, built in a cell's source
+CONTROL_SOURCE = re.compile(r"widgets\.(\w*Slider|Dropdown|ToggleButtons|Checkbox)\(")
+
+
+def widget_cells(nb: dict) -> list[int]:
+    """The code cells that build a control and display a widget (a widget-view output), in notebook order."""
+    return [i for i, c in enumerate(nb["cells"]) if c["cell_type"] == "code"
+            and CONTROL_SOURCE.search("".join(c["source"]))
+            and any(WIDGET_VIEW in o.get("data", {}) for o in c.get("outputs", []))]
+
+
+def cheapest_widget(nb: dict) -> tuple[int, list[int]]:
+    """(widget cell, the cells to run for it): the widget cell whose slice took the least stored run time."""
+    costs = {w: sum(cell_seconds(nb["cells"][i]) for i in cell_slice(nb, w)) for w in widget_cells(nb)}
+    assert costs, "the notebook displays no widget"
+    best = min(costs, key=costs.get)
+    return best, cell_slice(nb, best)
+
+
+def _run_cells(page, path: str, indices: list[int]):
+    """Clear every output, run the given code cells in order (JupyterLab's run-cell on each), wait until idle and
+    check that each of them ran."""
+    page.evaluate("""async ([path, indices]) => { const app = window.jupyterapp, p = window.__miPanel(path);
+        app.shell.activateById(p.id);
+        await app.commands.execute('notebook:clear-all-cell-outputs');
+        for (const i of indices) { p.content.deselectAll(); p.content.activeCellIndex = i;
+            app.commands.execute('notebook:run-cell'); } }""", [path, indices])
+    _wait_idle(page, path, RUN_TIMEOUT_S)
+    prompts = page.evaluate("""([path, indices]) => { const cells = window.__miPanel(path).content.widgets;
+        return indices.map(i => cells[i].node.querySelector('.jp-InputPrompt').textContent.trim()); }""",
+                            [path, indices])
+    unrun = [i for i, t in zip(indices, prompts) if not any(ch.isdigit() for ch in t)]
+    assert not unrun, f"{path}: cells {unrun} of {indices} did not run; errors: {_problems(page, path)['errors']}"
+
+
+def _assert_no_page_errors(page, path: str):
+    assert not page.page_errors, f"{path}: the page raised: {page.page_errors[-3:]}"
+    assert not page.console_errors, f"{path}: the page logged errors: {page.console_errors[-3:]}"
+
+
+@pytest.mark.parametrize("nb", NOTEBOOKS, ids=lambda p: p.name)
+def test_notebook_opens_and_one_widget_redraws_in_chromium(lab, page, nb):
+    path = f"notebooks/{nb.name}"
+    _open_notebook(page, lab, path)
+    stored = _problems(page, path, settle_s=0)
+    assert not stored["errors"], f"{path}: the stored outputs show errors:\n" + "\n".join(stored["errors"])
+    index, cells = cheapest_widget(json.loads(nb.read_text()))
+    _run_cells(page, path, cells)
+    _assert_no_problems(page, path, f"after running cells {cells}")
+    found = page.evaluate(TAG_JS, [path, CONTROL_CSS])
+    assert index in found, f"{path}: cell {index} shows no widget control in the browser (controls in {found})"
+    shots = Path(os.environ["MI_BROWSER_SHOTS"]) if os.environ.get("MI_BROWSER_SHOTS") else None
+    _check_redraw(page, path, index, shots)
+    _assert_no_page_errors(page, path)
+
+
+@pytest.mark.course_rerun
 @pytest.mark.parametrize("nb", NOTEBOOKS, ids=lambda p: p.name)
 def test_notebook_runs_and_every_widget_redraws_in_chromium(lab, page, nb):
+    """make test-all: Run All Cells, every widget of the notebook moved."""
     path = f"notebooks/{nb.name}"
     _open_notebook(page, lab, path)
     _run_all(page, path)
@@ -342,3 +427,4 @@ def test_notebook_runs_and_every_widget_redraws_in_chromium(lab, page, nb):
     shots = Path(os.environ["MI_BROWSER_SHOTS"]) if os.environ.get("MI_BROWSER_SHOTS") else None
     for index in cells:
         _check_redraw(page, path, index, shots)
+    _assert_no_page_errors(page, path)

@@ -1,4 +1,5 @@
-"""The project frame: dependencies agree between pyproject.toml and environment.yml; README names the commands."""
+"""The project frame: dependencies agree between pyproject.toml, environment.yml and the lock file constraints.txt;
+README names the commands."""
 import re
 import tomllib
 from pathlib import Path
@@ -18,14 +19,38 @@ def test_environment_yml_matches_pyproject():
     env = yaml.safe_load((ROOT / "environment.yml").read_text())
     assert any(str(d).startswith("python=3.11") for d in env["dependencies"] if isinstance(d, str))
     pip = next(d["pip"] for d in env["dependencies"] if isinstance(d, dict))
-    have = {p.replace(" ", "") for p in pip if not p.startswith("-e")}
+    have = {p.replace(" ", "") for p in pip if not p.startswith("-")}
     assert have == want, f"only in pyproject: {sorted(want - have)}; only in environment.yml: {sorted(have - want)}"
-    assert "-e .[dev]" in pip
+    assert "-e .[dev]" in pip and "-c constraints.txt" in pip  # conda installs the locked versions too
+
+
+def _pins():
+    pins = {}
+    for line in (ROOT / "constraints.txt").read_text().splitlines():
+        if line.strip() and not line.startswith("#"):
+            name, version = line.split("==")
+            pins[name.strip().lower().replace("_", "-")] = version.strip()
+    return pins
+
+
+def test_constraints_pin_every_dependency_within_pyprojects_ranges():
+    """The lock file (make lock) pins each dependency, and every pin satisfies pyproject's range; make setup and
+    environment.yml install from it, so a course adopted in September installs the same versions in October."""
+    from packaging.requirements import Requirement
+    pp = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    pins = _pins()
+    assert len(pins) > 50 and all(re.fullmatch(r"[0-9][0-9A-Za-z.+!-]*", v) for v in pins.values())
+    for r in map(Requirement, pp["dependencies"] + pp["optional-dependencies"]["dev"]):
+        name = r.name.lower().replace("_", "-")
+        assert name in pins, f"constraints.txt pins no version of {r.name} (run make lock)"
+        assert r.specifier.contains(pins[name], prereleases=True), f"{r.name}=={pins[name]} is outside {r}"
+    make = (ROOT / "Makefile").read_text()
+    assert "CONSTRAINTS ?= constraints.txt" in make and "$(PIN) -e" in make
 
 
 def test_top_level_layout():
     allowed = {"notebooks", "mi_lib", "data_scripts", "tests", "environment.yml", "README.md", "pyproject.toml",
-               "Makefile", ".ci", ".git", ".gitignore", ".venv", "runs"}
+               "constraints.txt", "Makefile", ".ci", ".git", ".gitignore", ".venv", "runs"}
     extra = {p.name for p in ROOT.iterdir()} - allowed
     extra = {e for e in extra if not e.startswith(".") and not e.endswith(".egg-info")}
     assert not extra, f"unexpected top-level entries: {sorted(extra)}"
