@@ -61,6 +61,7 @@ MIN_TRACKED_SHARE = 0.6
 FOV_DEG = 60.0      # horizontal field of view assumed for footage without intrinsics
 MAX_PAIRS = 10      # frame pairs measured per gap (evenly spread over the footage)
 MIN_MATCHES = 12    # fewer tracked inliers: the pair is skipped
+STILL_PX = 1e-3     # every track moved less (a duplicated frame, a camera at rest): no motion, no essential matrix
 
 
 def detect_corners(gray: np.ndarray, max_corners: int = 400) -> np.ndarray | None:
@@ -115,8 +116,12 @@ def _essential_rotation(p0: np.ndarray, p1: np.ndarray, K: np.ndarray, prior: np
 
     The inliers are LMedS's (recoverPose's cheirality mask drops every point farther than 50 baselines, i.e. all
     of them for a small step). Of the rotations of E, the one nearest ``prior`` (the rotation-only fit) is kept:
-    for distant points the cheirality test may pick the 180-degree "twisted pair"."""
-    E, mask = cv2.findEssentialMat(p0, p1, K, cv2.LMEDS, 0.999)
+    for distant points the cheirality test may pick the 180-degree "twisted pair". Degenerate matches (OpenCV's
+    polynomial solver asserting on them): None."""
+    try:
+        E, mask = cv2.findEssentialMat(p0, p1, K, cv2.LMEDS, 0.999)
+    except cv2.error:
+        return None
     if E is None or E.shape[0] < 3:
         return None
     inl = mask[:, 0] > 0
@@ -135,7 +140,8 @@ def pair_motion(rgb0: np.ndarray, rgb1: np.ndarray, K: np.ndarray, px_scale: flo
         px_scale: network width / frame width (the parallax is reported in network pixels).
     Returns:
         {"rotation_deg", "parallax_px", "matches" (essential-matrix inliers), "tracked" (share of the detected
-        corners tracked into frame 1)}, or None when too few points track or E fails.
+        corners tracked into frame 1)}, or None when too few points track or E fails; the same frame twice (every
+        track moved less than ``STILL_PX``) measures 0 and 0.
     """
     grey = [f if f.ndim == 2 else cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) for f in (rgb0, rgb1)]
     corners = detect_corners(grey[0])
@@ -143,6 +149,8 @@ def pair_motion(rgb0: np.ndarray, rgb1: np.ndarray, K: np.ndarray, px_scale: flo
     if len(p0) < MIN_MATCHES:
         return None
     tracked = len(p0) / len(corners)  # share of the corners followed into frame 1 (low: frames too far apart)
+    if np.abs(p1 - p0).max() < STILL_PX:  # the same frame twice: no rotation, no parallax (E is undefined)
+        return {"rotation_deg": 0.0, "parallax_px": 0.0, "matches": len(p0), "tracked": tracked}
     found = _essential_rotation(p0, p1, K, prior=_kabsch_rotation(p0, p1, K))
     if found is None:
         return None

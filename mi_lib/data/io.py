@@ -167,10 +167,27 @@ def parse_intrinsics(spec) -> np.ndarray:
     raise ValueError(f"intrinsics: expected a 3x3 matrix, a 3x3 txt file or (fx, fy, cx, cy); got shape {arr.shape}")
 
 
+#: fx, fy as multiples of the image width: a horizontal field of view of about 0.6 to 170 degrees
+FOCAL_RANGE = (0.05, 100.0)
+
+
+def _fov(focal_over_width: float) -> float:
+    """Horizontal field of view (degrees) of a focal length of ``focal_over_width`` x the image width."""
+    return float(np.degrees(2 * np.arctan(0.5 / focal_over_width)))
+
+
 def check_intrinsics(K: np.ndarray, width: int, height: int, source: str = "intrinsics", centre_tol: float = 0.25):
-    """ValueError unless K is a pinhole matrix whose principal point lies within ``centre_tol`` x size of the centre
-    of a ``width`` x ``height`` image (intrinsics for another resolution fail this)."""
+    """ValueError unless K is a finite pinhole matrix, fx and fy within ``FOCAL_RANGE`` x the width, whose principal
+    point lies within ``centre_tol`` x size of the centre of a ``width`` x ``height`` image (intrinsics for another
+    resolution fail this)."""
     K = np.asarray(K, dtype=np.float64)
+    if K.shape == (3, 3) and not np.isfinite(K).all():
+        raise ValueError(f"{source}: K = {K.tolist()} holds NaN or inf: fx, fy, cx, cy must be finite numbers")
+    if K.shape == (3, 3) and K[0, 0] > 0 and K[1, 1] > 0 and not all(
+            FOCAL_RANGE[0] * width <= f <= FOCAL_RANGE[1] * width for f in (K[0, 0], K[1, 1])):
+        raise ValueError(f"{source}: fx, fy = {K[0, 0]:g}, {K[1, 1]:g} give no plausible field of view for "
+                         f"{width}x{height} images (fx, fy between {FOCAL_RANGE[0]:g} and {FOCAL_RANGE[1]:g} x the "
+                         f"width: {_fov(FOCAL_RANGE[1]):.1f} to {_fov(FOCAL_RANGE[0]):.0f} deg horizontally)")
     ok = (K.shape == (3, 3) and K[0, 0] > 0 and K[1, 1] > 0 and np.allclose(K[2], [0, 0, 1])
           and abs(K[0, 2] - width / 2) < centre_tol * width and abs(K[1, 2] - height / 2) < centre_tol * height)
     if not ok:
