@@ -11,10 +11,14 @@ import numpy as np
 import torch
 
 from .config import Config, config_from_dict, config_to_dict
+from .data.io import disk_full_named
 
 __all__ = ["atomic_save", "save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state", "build_model",
            "load_model", "shipped_checkpoint", "load_pretrained", "export_checkpoint", "CheckpointError",
-           "load_pose_state", "NonFiniteWeights", "nonfinite_keys", "remove_stale_temp_files"]
+           "load_pose_state", "NonFiniteWeights", "nonfinite_keys", "remove_stale_temp_files", "check_not_shipped",
+           "SHIPPED_ROOT"]
+
+SHIPPED_ROOT = Path(__file__).resolve().parent / "checkpoints"  # the shipped models, mi_lib/checkpoints/<name>/
 
 # temporary files a killed save leaves in a run folder: atomic_save's ``.<name>.<8 random chars>.tmp`` of last.pt and
 # step_NNNNNN.pt, train's ``.config.yaml.tmp`` and MetricsLog's ``log.csv.tmp``
@@ -56,7 +60,8 @@ def atomic_save(obj, path) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
     try:
-        torch.save(obj, tmp)
+        with disk_full_named(path):
+            torch.save(obj, tmp)
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     finally:
@@ -176,9 +181,20 @@ def load_model(path, map_location="cpu", config: Config | None = None):
     return model.eval(), cfg
 
 
+def check_not_shipped(path, what: str = "output folder") -> None:
+    """ValueError when ``path`` is the shipped checkpoints folder or lies in one of its models (a folder holding
+    ``model.pt``): what predict, the demo and the notebooks load is never overwritten. A new folder beside them
+    (``mi_lib/checkpoints/<new name>``) is allowed: that is how a model is shipped."""
+    root, p = SHIPPED_ROOT.resolve(), Path(path).resolve()
+    inside = [q for q in (p, *p.parents) if q == root or root in q.parents]
+    if p == root or any((q / "model.pt").is_file() for q in inside if q != root):
+        raise ValueError(f"{what} {path} is a shipped model in {root} (what predict, the demo and the notebooks "
+                         f"load): choose another folder, or a new name beside the shipped ones")
+
+
 def shipped_checkpoint(name: str = "full") -> Path:
     """Path of a checkpoint shipped with the package (mi_lib/checkpoints/<name>/model.pt), made by mi_lib.train."""
-    root = Path(__file__).resolve().parent / "checkpoints"
+    root = SHIPPED_ROOT
     p = root / name / "model.pt"
     if not p.is_file():
         have = sorted(d.name for d in root.iterdir() if (d / "model.pt").is_file()) if root.is_dir() else []
@@ -198,6 +214,7 @@ def export_checkpoint(src, dst_dir, command: str = "") -> Path:
     float32 parameters; config; step; no optimiser state), with the run's ``log.csv`` and ``config.yaml`` (and the
     pose stage's log as ``log_stage1.csv``) copied beside it and the command recorded."""
     import shutil
+    check_not_shipped(dst_dir, "export folder")
     ckpt = load_checkpoint(src)
     dst = Path(dst_dir)
     dst.mkdir(parents=True, exist_ok=True)

@@ -12,9 +12,12 @@ or a TUM sequence folder. It measures the motion and picks the frame gap g (:mod
 :func:`mi_lib.footage.network_size`), and writes into DIR: ``depth/`` (``*_depth.png`` colour, ``*_depth_mm.png``
 16-bit mm in the model's scale), ``room.ply`` (:mod:`mi_lib.pointcloud`), ``loss.png``, ``train/``, and last
 ``report.md`` + ``report.json`` (with GT depth: AbsRel, RMS, d1 median scaled per image, beside the median-scaled
-constant depth of mi_lib.evaluate.evaluate_depth_model). ``--export DIR``: also a small shipped model with the report.
+constant depth of mi_lib.evaluate.evaluate_depth_model). ``--export DIR``: also a small shipped model with the report
+(never into an existing shipped model). DIR holds exactly one run: one holding an earlier run is refused unless
+``--overwrite``, and the new run is written beside it and replaces it whole at the end (mi_lib/run_folder.py).
 Exit codes: 0 done; 2 bad input (one ``error:`` line); 3 parallax below ``footage.PARALLAX_FLOOR_PX`` at every gap
-(report written, nothing trained; ``--force`` trains anyway). Atomic writes; ``OMP_NUM_THREADS`` sets the threads.
+(report written, nothing trained; ``--force`` trains anyway); 130 Ctrl-C (nothing written, an earlier run kept).
+Atomic writes; ``OMP_NUM_THREADS`` sets the threads.
 """
 from __future__ import annotations
 
@@ -152,8 +155,13 @@ def make_config(fo: Footage, gap: int, size: tuple[int, int], minutes: float, st
 def _eval_set(fo: Footage, size):
     """Up to ~30 frames with GT depth as an evaluation set (ValueError for a bad depth PNG), or None."""
     from .data.registry import get_dataset
-    return None if not fo.has_depth else get_dataset(fo.data["name"], fo.data["root"], "test", size[0], size[1],
-                       test_every=max(1, math.ceil(len(fo) / 30)), **fo.data["extra"])
+    if not fo.has_depth:
+        return None
+    ds = get_dataset(fo.data["name"], fo.data["root"], "test", size[0], size[1],
+                     test_every=max(1, math.ceil(len(fo) / 30)), **fo.data["extra"])
+    if len(ds):
+        ds[0]  # reads a depth PNG: a wrong export (8-bit, another size) fails now, not after training
+    return ds
 
 
 def _loss_plot(log_csv: Path, path: Path) -> list:
@@ -241,24 +249,40 @@ def _measure(a: argparse.Namespace, fo: Footage, size: tuple[int, int]) -> dict:
             "parallax_target_px": fm.PARALLAX_TARGET_PX, "parallax_floor_px": fm.PARALLAX_FLOOR_PX}
 
 
-def run(a: argparse.Namespace) -> int:
-    """The command (module docstring) with parsed arguments; ValueError / OSError for bad input."""
-    from .runlock import check_writable
+RUN_FILES = ("depth", "room.ply", "loss.png", "train", "report.md", "report.json")  # what an --out holds
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C while training (mi_lib.train returned "interrupted"): the run is dropped, --out keeps what it held."""
+
+
+def _check_paths(a: argparse.Namespace) -> Path:
+    """``--out`` and ``--export`` checked before anything is written: not the input (nor a folder holding it), not
+    a shipped model, no earlier run without ``--overwrite``, no files of anything else. Returns ``--out``."""
+    from .checkpoint import check_not_shipped
+    from .data.samples import resolve_root
+    from .run_folder import check_replaceable
+    out, src = Path(a.out).resolve(), Path(resolve_root(os.fspath(a.input))).resolve()
+    if out == src or out in src.parents:
+        raise ValueError(f"--out {a.out} is the input folder (or holds it): its outputs would become input, and "
+                         f"replacing it would delete the footage; choose another folder")
+    check_not_shipped(out, "--out")
+    if a.export:
+        check_not_shipped(a.export, "--export")
+    check_replaceable(out, RUN_FILES, a.overwrite)
+    return out
+
+
+def _train_outputs(a: argparse.Namespace, fo: Footage, r: dict, size, eval_set, stage: Path) -> None:
+    """Train into ``stage/train`` and write the outputs and the report into ``stage`` (the report dict ``r``
+    grows). Interrupted when training was stopped by Ctrl-C."""
     from .train import train
-    fo = load_footage(a.input, a.intrinsics, a.depth_scale)
-    size = a.size or fm.network_size(*fo.native)
-    eval_set = _eval_set(fo, size)  # first: a bad depth PNG fails before anything is measured or written
-    r = _measure(a, fo, size)
-    out = check_writable(a.out, "--out folder")
-    if r["below_floor"] and not a.force:
-        r["status"] = f"stopped: parallax below {fm.PARALLAX_FLOOR_PX} px at every gap, nothing trained (--force)"
-        _write_report(r, out)
-        print(f"{r['status']}; wrote {out / 'report.md'}", file=sys.stderr)
-        return EXIT_NO_PARALLAX
-    cfg = make_config(fo, r["gap"], size, a.minutes, a.steps, out / "train")
+    cfg = make_config(fo, r["gap"], size, a.minutes, a.steps, stage / "train")
     s = train(cfg, resume=False)
+    if s["stopped"] == "interrupted":
+        raise Interrupted(f"interrupted at step {s['step']} of training")
     model, device = s["model"].eval(), next(s["model"].parameters()).device
-    loss = _loss_plot(out / "train" / "log.csv", out / "loss.png")
+    loss = _loss_plot(stage / "train" / "log.csv", stage / "loss.png")
     r["training"] = {"steps": s["step"], "seconds": s["seconds"], "stopped": s["stopped"], "minutes": a.minutes,
                      "batch_size": cfg.train.batch_size, "frame_ids": list(cfg.model.frame_ids),
                      "loss_first": round(loss[0][1], 4) if loss else None,
@@ -267,8 +291,42 @@ def run(a: argparse.Namespace) -> int:
         from .evaluate import evaluate_depth_model, protocol_for
         res = evaluate_depth_model(model, eval_set, protocol_for(fo.data["name"]), device)
         r["metrics"] = {"model": res["model"], "constant_depth": res["constant_depth"], "n": res["n"]}
-    r.update(_outputs(fo, model, cfg, r["gap"], out, device))
-    _write_report(r, out)
+    r.update(_outputs(fo, model, cfg, r["gap"], stage, device))
+    _write_report(r, stage)
+
+
+def _settle_config(out: Path) -> None:
+    """``out/train/config.yaml`` with ``train.out_dir`` = where the run now lies (it was trained in the staging
+    folder)."""
+    import yaml
+    path = out / "train" / "config.yaml"
+    if path.is_file():
+        from .data.io import write_text
+        d = yaml.safe_load(path.read_text())
+        d["train"]["out_dir"] = str(out / "train")
+        write_text(path, yaml.safe_dump(d, sort_keys=False))
+
+
+def run(a: argparse.Namespace) -> int:
+    """The command (module docstring) with parsed arguments; ValueError / OSError for bad input, Interrupted for
+    Ctrl-C in training. ``--out`` is written only at the end (:func:`mi_lib.run_folder.staged_run`)."""
+    from .run_folder import staged_run
+    fo = load_footage(a.input, a.intrinsics, a.depth_scale)
+    size = a.size or fm.network_size(*fo.native)
+    eval_set = _eval_set(fo, size)  # first: a bad depth PNG fails before anything is measured or written
+    out = _check_paths(a)
+    r = _measure(a, fo, size)
+    stop = r["below_floor"] and not a.force
+    with staged_run(out, lock_subdirs=("train",)) as stage:
+        if stop:
+            r["status"] = f"stopped: parallax below {fm.PARALLAX_FLOOR_PX} px at every gap, nothing trained (--force)"
+            _write_report(r, stage)
+        else:
+            _train_outputs(a, fo, r, size, eval_set, stage)
+    if stop:
+        print(f"{r['status']}; wrote {out / 'report.md'}", file=sys.stderr)
+        return EXIT_NO_PARALLAX
+    _settle_config(out)
     print(f"wrote {out / 'report.md'}, room.ply ({r['point_cloud']['vertices']} points), {r['depth_maps']} depth maps")
     if a.export:
         _export(out, Path(a.export), getattr(a, "command", ""))
@@ -307,14 +365,22 @@ def main(argv=None) -> int:
     p.add_argument("--size", type=_size, default=None, help="network HxW (default: from the aspect ratio)")
     p.add_argument("--force", action="store_true", help="train even when the parallax is below the hard floor")
     p.add_argument("--export", default=None, metavar="DIR", help="also write a small shipped model and the report "
-                   "into DIR (mi_lib/checkpoints/<name> for a shipped one)")
+                   "into DIR (mi_lib/checkpoints/<new name> for a shipped one; an existing shipped one is refused)")
+    p.add_argument("--overwrite", action="store_true", help="replace the earlier run in --out (at the end, whole)")
     a = p.parse_args(argv)
     threads = os.environ.get("OMP_NUM_THREADS", "")
     a.command = (f"OMP_NUM_THREADS={threads} " if threads else "") + "python -m mi_lib.own_room " + " ".join(
         sys.argv[1:] if argv is None else map(str, argv))
-    if a.minutes < 0 or a.steps < 0 or a.gap < 0 or not a.minutes + a.steps > 0 or not a.depth_scale > 0:
-        raise ValueError("--minutes, --steps, --gap must be >= 0 (one budget > 0) and --depth-scale > 0")
-    return run(a)
+    if (not (math.isfinite(a.minutes) and math.isfinite(a.depth_scale)) or a.minutes < 0 or a.steps < 0
+            or a.gap < 0 or not a.minutes + a.steps > 0 or not a.depth_scale > 0):
+        raise ValueError("--minutes, --steps, --gap must be finite and >= 0 (one budget > 0) and --depth-scale a "
+                         "finite number > 0")
+    try:
+        return run(a)
+    except KeyboardInterrupt as e:
+        print(f"{e or 'interrupted'}: nothing written to {a.out} (an earlier run there is kept); re-run the "
+              f"command to start again", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -26,7 +26,7 @@ import torch.distributed as dist
 import yaml
 from tqdm.auto import tqdm
 
-from .checkpoint import load_checkpoint
+from .checkpoint import check_not_shipped, load_checkpoint
 from .cli import user_errors
 from .config import Config, check_config, resolve
 from .data.loader import make_loader, to_device
@@ -214,6 +214,8 @@ def main(argv=None) -> int:
                    help="after training, write a small model.pt (no optimiser) with log and config into DIR")
     a = p.parse_args(argv)
     _check_set_values(a.set)
+    if a.export:
+        check_not_shipped(a.export, "--export")  # before training: a shipped model is never overwritten
     over = list(a.set)
     if a.data:
         over.append(f"data.name={a.data}")

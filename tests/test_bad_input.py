@@ -87,6 +87,39 @@ def test_b2_a_duplicated_frame_is_measured_as_no_motion_not_a_crash(frames):
     assert all(r["pairs"] > 0 for r in rows)
 
 
+def test_b3_ctrl_c_at_the_first_step_keeps_the_finished_run_and_says_interrupted(finished, tmp_path, capsys,
+                                                                                  monkeypatch):
+    out = run_copy(finished, tmp_path)
+    before = snapshot(out)
+
+    def interrupt(*a, **k):
+        raise KeyboardInterrupt
+    monkeypatch.setattr("mi_lib.train.train_step", interrupt)
+    assert own_room.main([str(finished[0]), "--out", str(out), "--overwrite", *FAST]) == 130
+    err = capsys.readouterr().err
+    assert "interrupted" in err and "Traceback" not in err and "error:" not in err
+    assert snapshot(out) == before  # the earlier run whole: report, room.ply, depth/, train/log.csv
+    assert not [p for p in tmp_path.iterdir() if p.name != "room"]  # no staging folder left beside it
+
+
+def test_p_ctrl_c_during_training_writes_no_done_report(frames, tmp_path, capsys, monkeypatch):
+    from mi_lib import train as train_mod
+    calls = []
+    real = train_mod.train_step
+
+    def second_step_interrupts(*a, **k):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*a, **k)
+    monkeypatch.setattr("mi_lib.train.train_step", second_step_interrupts)
+    out = tmp_path / "out"
+    args = [str(write_images(tmp_path / "clip", frames)), "--out", str(out), "--steps", "3", "--size", "64x96"]
+    assert own_room.main(args) == 130
+    assert "interrupted at step 1" in capsys.readouterr().err
+    assert not (out / "report.json").exists()
+
+
 @pytest.mark.parametrize("spec, what", [("inf,inf,64,48", "finite"), ("nan,100,64,48", "finite"),
                                         ("1e-9,1e-9,64,48", "field of view"), ("1e12,1e12,64,48", "field of view")])
 def test_b4_non_finite_or_extreme_intrinsics_are_refused_before_writing(frames, tmp_path, capsys, spec, what):
@@ -97,3 +130,80 @@ def test_b4_non_finite_or_extreme_intrinsics_are_refused_before_writing(frames, 
     assert not (tmp_path / "out").exists()
 
 
+def test_b5_no_motion_into_a_finished_run_is_refused_and_keeps_it(finished, frames, tmp_path, capsys):
+    out = run_copy(finished, tmp_path)
+    before = snapshot(out)
+    still = write_images(tmp_path / "still", [frames[0]] * 9)
+    assert own_room.main([str(still), "--out", str(out), *FAST]) == 2
+    assert "--overwrite" in _err_line(capsys)
+    assert snapshot(out) == before
+
+
+def test_b5_overwrite_replaces_the_whole_run_so_the_folder_holds_exactly_one(finished, frames, tmp_path):
+    out = run_copy(finished, tmp_path)
+    still = write_images(tmp_path / "still", [frames[0]] * 9)
+    assert own_room.main([str(still), "--out", str(out), "--overwrite", *FAST]) == 3
+    assert sorted(p.name for p in out.iterdir()) == ["report.json", "report.md"]
+    assert json.loads((out / "report.json").read_text())["input"] == str(still)
+
+
+def test_a_rerun_with_overwrite_replaces_a_finished_run(finished, tmp_path):
+    out = run_copy(finished, tmp_path)
+    (out / "depth" / "stray_depth.png").write_bytes(b"of the earlier run")
+    assert own_room.main([str(finished[0]), "--out", str(out), "--overwrite", *FAST]) == 0
+    assert not (out / "depth" / "stray_depth.png").exists() and (out / "report.json").is_file()
+    assert not [p for p in tmp_path.iterdir() if p.name != "room"]
+
+
+def test_b6_export_into_a_shipped_checkpoint_is_refused_before_training(finished, tmp_path, capsys):
+    from mi_lib.checkpoint import shipped_checkpoint
+    shipped = shipped_checkpoint("full").parent
+    before = snapshot(shipped)
+    rc = own_room.main([str(finished[0]), "--out", str(tmp_path / "out"), "--export", str(shipped), *FAST])
+    assert rc == 2 and "shipped" in _err_line(capsys)
+    assert snapshot(shipped) == before and not (tmp_path / "out").exists()
+
+
+def test_b6_export_checkpoint_refuses_a_shipped_folder(tiny_ckpt):
+    from mi_lib.checkpoint import export_checkpoint, shipped_checkpoint
+    with pytest.raises(ValueError, match="shipped"):
+        export_checkpoint(tiny_ckpt, shipped_checkpoint("rp").parent)
+
+
+def test_p_out_equal_to_the_input_folder_is_refused(frames, tmp_path, capsys):
+    clip = write_images(tmp_path / "clip", frames)
+    assert own_room.main([str(clip), "--out", str(clip), *FAST]) == 2
+    assert "input" in _err_line(capsys)
+    assert sorted(p.name for p in clip.iterdir()) == [f"img{k:03d}.png" for k in range(9)]
+
+
+def test_p_own_room_refuses_an_out_in_use_by_a_training_run(finished, tmp_path, capsys):
+    import socket
+    out = run_copy(finished, tmp_path)
+    (out / "train" / ".lock").write_text(f"{os.getpid()} {socket.gethostname()}\n")  # a live run's lock
+    before = snapshot(out)
+    assert own_room.main([str(finished[0]), "--out", str(out), "--overwrite", *FAST]) == 2
+    assert "in use" in _err_line(capsys)
+    assert snapshot(out) == before
+
+
+def test_p_an_8_bit_depth_png_in_a_tum_folder_is_refused_before_training(tmp_path, capsys):
+    from test_real_formats import make_tum
+    seq = tmp_path / "seq"
+    make_tum(seq, depth_value=50, depth_dtype=np.uint8)
+    assert own_room.main([str(seq), "--out", str(tmp_path / "out"), *FAST]) == 2
+    assert "16-bit" in _err_line(capsys)
+    assert not (tmp_path / "out").exists()
+
+
+def test_p_a_full_disk_is_one_line_naming_the_file_and_keeps_nothing_half_written(frames, tmp_path, capsys,
+                                                                                 monkeypatch):
+    def full(*a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device")
+    monkeypatch.setattr("mi_lib.checkpoint.torch.save", full)
+    out = tmp_path / "out"
+    assert own_room.main([str(write_images(tmp_path / "clip", frames)), "--out", str(out), *FAST]) == 2
+    line = _err_line(capsys)
+    assert "disk full writing" in line and "last.pt" in line
+    assert not (out / "report.json").exists()
+    assert not [p for p in tmp_path.rglob("*") if ".tmp" in p.name]

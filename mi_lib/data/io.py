@@ -11,8 +11,10 @@ Units: images (H, W, 3) uint8 RGB; depth (H, W) float32 metres with 0 = invalid;
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import re
+import shutil
 import tempfile
 
 import cv2
@@ -22,7 +24,7 @@ from .quaternion import interpolate_poses, matrix_to_quat, pose_matrix, quat_to_
 
 __all__ = ["read_rgb", "read_netpbm", "read_depth_png", "read_sun_depth", "read_matrix_txt", "parse_intrinsics",
            "check_intrinsics", "quat_to_matrix", "matrix_to_quat", "pose_matrix", "slerp", "interpolate_poses",
-           "atomic_path", "write_png",
+           "atomic_path", "write_png", "disk_full_named", "DISK_FULL_BYTES",
            "write_text", "require_file", "require_dir"]
 
 
@@ -197,11 +199,46 @@ def check_intrinsics(K: np.ndarray, width: int, height: int, source: str = "intr
 
 
 # ------------------------------------------------------------------------------------------------ atomic writes
+DISK_FULL_BYTES = 1 << 20  # less free space than this after a failed write: the disk is full
+
+
+def _disk_full(e: BaseException, folder) -> bool:
+    """Whether write error ``e`` means a full disk: ENOSPC (EDQUOT, a quota), or a writer that reports it in
+    its own words (numpy's "N requested and M written", torch's "file write failed") with the disk nearly full."""
+    if isinstance(e, OSError) and e.errno in (errno.ENOSPC, errno.EDQUOT):
+        return True
+    try:
+        return shutil.disk_usage(folder).free < DISK_FULL_BYTES
+    except OSError:
+        return False
+
+
+@contextlib.contextmanager
+def disk_full_named(path):
+    """Turn a full disk while writing ``path`` (OSError, or a writer's RuntimeError) into OSError "disk full
+    writing PATH" (errno ENOSPC), one line for :func:`mi_lib.cli.user_errors`; other errors pass unchanged."""
+    try:
+        yield
+    except (OSError, RuntimeError) as e:
+        if not _disk_full(e, os.path.dirname(os.path.abspath(os.fspath(path)))):
+            raise
+        err = OSError(f"disk full writing {os.fspath(path)}")
+        err.errno = errno.ENOSPC
+        raise err from None
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
 def atomic_path(path, suffix: str | None = None):
     """Yield a temporary path in ``path``'s folder; on success it is renamed onto ``path`` (os.replace), on error
-    removed, so a reader never sees a half-written file. ``suffix`` defaults to the target's extension (OpenCV
-    picks the encoder from it)."""
+    removed, so a reader never sees a half-written file; it gets the permissions of a plain ``open`` (umask), and a
+    full disk is "disk full writing PATH" (:func:`disk_full_named`). ``suffix`` defaults to the target's extension
+    (OpenCV picks the encoder from it)."""
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
@@ -209,7 +246,9 @@ def atomic_path(path, suffix: str | None = None):
     fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp" + suffix, dir=folder)
     os.close(fd)
     try:
-        yield tmp
+        with disk_full_named(path):
+            yield tmp
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's 0600 would hide it from the others sharing the folder
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
