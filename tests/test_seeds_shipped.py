@@ -17,6 +17,8 @@ from mi_lib.config import resolve  # noqa: E402
 from mi_lib.data.loader import make_dataset  # noqa: E402
 from mi_lib.evaluate import evaluate_poses, synthetic_pose_sequences  # noqa: E402
 from mi_lib.lessons import n08_seeds as LS  # noqa: E402
+from mi_lib.tolerances import (DEPTH_ACCURACY, DEPTH_ERROR, POSE_DEGREES, POSE_METRES,  # noqa: E402
+                              assert_close_to_stored)
 from mi_lib.training_log import read_log  # noqa: E402
 
 ROWS = [p for p, _, _ in ABLATION_ROWS]
@@ -72,12 +74,15 @@ def test_the_shipped_seeds_scores_are_the_shipped_models(world):
     s = LS.load_seed_scores(world)
     model, cfg = load_pretrained(shipped_name(token, "full"))
     rooms, const = per_room(model, make_dataset(scoring_config(cfg, s["eval_rooms"], s["eval_frames"]), "test"))
-    for got, want in ((rooms, s["per_room"]["full"][0]), (const, s["per_room"]["constant_depth"][0])):
-        assert set(got) == set(want)
-        assert max(abs(got[r][m] - want[r][m]) for r in got for m in ("abs_rel", "rmse", "a1")) < 1e-6
+    # recomputed on this CPU, not bit-for-bit the file's: within the measured spread (mi_lib.tolerances)
+    for row, got, want in (("full", rooms, s["per_room"]["full"][0]),
+                           ("constant_depth", const, s["per_room"]["constant_depth"][0])):
+        assert_close_to_stored(got, want, DEPTH_ERROR, f"{world} {row}, per room", metrics=("abs_rel", "rmse"))
+        assert_close_to_stored(got, want, DEPTH_ACCURACY, f"{world} {row}, per room", metrics=("a1",))
     seqs = synthetic_pose_sequences(scoring_config(cfg, s["pose_rooms"]), s["pose_rooms"], s["pose_frames"])
-    got = evaluate_poses(model, seqs)
-    assert max(abs(got[m] - s["pose"]["full"][0][m]) for m in ("ate", "rpe_m", "rpe_deg")) < 1e-6
+    got, want = evaluate_poses(model, seqs), s["pose"]["full"][0]
+    assert_close_to_stored(got, want, POSE_METRES, f"{world} full, odometry", metrics=("ate", "rpe_m"))
+    assert_close_to_stored(got, want, POSE_DEGREES, f"{world} full, odometry", metrics=("rpe_deg",))
 
 
 @pytest.mark.parametrize("world", list(WORLDS))
