@@ -18,6 +18,7 @@ __all__ = ["atomic_save", "save_checkpoint", "load_checkpoint", "rng_state", "se
            "load_pose_state", "NonFiniteWeights", "nonfinite_keys", "remove_stale_temp_files", "check_not_shipped",
            "SHIPPED_ROOT"]
 
+FORMAT = "mi_lib-1"  # written into every checkpoint; load_checkpoint refuses a newer one
 SHIPPED_ROOT = Path(__file__).resolve().parent / "checkpoints"  # the shipped models, mi_lib/checkpoints/<name>/
 
 # temporary files a killed save leaves in a run folder: atomic_save's ``.<name>.<8 random chars>.tmp`` of last.pt and
@@ -104,7 +105,7 @@ def save_checkpoint(path, model, config: Config, optimizer=None, scheduler=None,
         raise NonFiniteWeights(f"{len(bad)} weight tensors hold NaN or inf at step {step} (e.g. {bad[0]}): "
                                f"{path} not written")
     obj = {"model": state, "config": config_to_dict(config), "epoch": epoch, "step": step,
-           "rng": rng_state(), "format": "mi_lib-1"}
+           "rng": rng_state(), "format": FORMAT}
     if optimizer is not None:
         obj["optimizer"] = optimizer.state_dict()
     if scheduler is not None:
@@ -115,6 +116,8 @@ def save_checkpoint(path, model, config: Config, optimizer=None, scheduler=None,
 
 
 def load_checkpoint(path, map_location="cpu") -> dict:
+    """The dict of a mi_lib checkpoint (``weights_only=True``). CheckpointError naming the file when it is empty,
+    not a checkpoint, of a newer format than ``FORMAT``, or holds NaN or inf weights."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint not found: {path}")
@@ -132,10 +135,34 @@ def load_checkpoint(path, map_location="cpu") -> dict:
                                   f"unsafe to load{what}; mi_lib loads only tensors and plain values "
                                   f"(weights_only=True)") from None
         reason = " ".join(text.split()) or type(e).__name__
+        if not _looks_like_torch(path):  # torch names only a byte it did not expect ("101")
+            reason = "not a PyTorch checkpoint (neither a torch.save zip archive nor a pickle; a text file?)"
         raise CheckpointError(f"cannot read checkpoint {path}: {reason}") from None
     if not isinstance(ckpt, dict) or "model" not in ckpt or "config" not in ckpt:
         raise CheckpointError(f"{path} is not a mi_lib checkpoint (expected keys 'model' and 'config')")
+    _check_format(ckpt.get("format", FORMAT), path)
+    bad = nonfinite_keys(ckpt["model"]) if isinstance(ckpt["model"], dict) else []
+    if bad:
+        raise CheckpointError(f"{path} holds NaN or inf weights ({len(bad)} tensors, e.g. {bad[0]}): a diverged "
+                              f"run; use its last good checkpoint")
     return ckpt
+
+
+def _looks_like_torch(path: Path) -> bool:
+    """Whether ``path`` starts as a torch.save file does: a zip archive, or a (legacy) pickle."""
+    with open(path, "rb") as fh:
+        head = fh.read(4)
+    return head.startswith(b"PK\x03\x04") or head[:1] == b"\x80"
+
+
+def _check_format(fmt, path) -> None:
+    """CheckpointError unless ``fmt`` ("mi_lib-N") is a format this version reads (N <= that of ``FORMAT``)."""
+    m = re.fullmatch(r"mi_lib-(\d+)", str(fmt))
+    if m is None:
+        raise CheckpointError(f"{path}: unknown checkpoint format {fmt!r} (this mi_lib reads {FORMAT})")
+    if int(m.group(1)) > int(FORMAT.split("-")[1]):
+        raise CheckpointError(f"{path}: checkpoint format {fmt} was written by a newer mi_lib (this one reads up "
+                              f"to {FORMAT}): update mi_lib to load it")
 
 
 def load_state_strict(model, state: dict, path="checkpoint") -> None:
@@ -220,7 +247,7 @@ def export_checkpoint(src, dst_dir, command: str = "") -> Path:
     dst.mkdir(parents=True, exist_ok=True)
     weights = {k: v.half() if v.is_floating_point() else v for k, v in ckpt["model"].items()}  # half the size
     atomic_save({"model": weights, "config": ckpt["config"], "epoch": ckpt["epoch"], "step": ckpt["step"],
-                 "format": ckpt.get("format", "mi_lib-1")}, dst / "model.pt")
+                 "format": ckpt.get("format", FORMAT)}, dst / "model.pt")
     run = Path(src).parent
     for name, to in (("log.csv", "log.csv"), ("config.yaml", "config.yaml"), ("stage1/log.csv", "log_stage1.csv")):
         if (run / name).is_file():  # stage1/: the pose stage of the two-stage recipe (train.pose_stage_steps)

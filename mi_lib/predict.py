@@ -3,12 +3,12 @@
 ``python -m mi_lib.predict PATH [--checkpoint CKPT | --shipped full] [--out DIR]`` writes, per frame, a colourised
 ``<name>_depth.png`` and the raw ``<name>_depth.npy`` (metres; up to the monocular scale ambiguity for models
 trained from video alone). Images of a folder that share a name (``a.png``, ``a.jpg``) keep their extension in it
-(``a_png_depth.png``, ``a_jpg_depth.png``): no input overwrites another's output.
+(``a_png_depth.png``, ``a_jpg_depth.png``): no input overwrites another's output. A folder's images are checked
+before the first map is written; maps of frames larger than ``MAX_OUTPUT_SIDE`` are written at that long side.
 """
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
@@ -18,22 +18,34 @@ import torch
 from tqdm.auto import tqdm
 
 from .cli import user_errors
+from .data.folder import VIDEO_EXTS
+from .data.io import atomic_path, write_png
 
 __all__ = ["predict_image", "frame_names", "iter_frames", "predict_path", "depth_to_mm", "write_depth_pngs", "main"]
 
 IMAGE_EXT = {".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".tif", ".tiff"}
-VIDEO_EXT = {".mp4", ".avi", ".mov", ".mkv", ".webm"}
+VIDEO_EXT = set(VIDEO_EXTS)  # the videos own_room and --data folder read
+MAX_OUTPUT_SIDE = 2048  # depth maps of larger frames are written at this long side (the network sees 96x128 or so)
+
+
+def _output_size(shape, max_side: int | None) -> tuple[int, int]:
+    """(W, H) of the depth map of an (H0, W0, ...) frame: its own size, scaled down to ``max_side`` at most."""
+    h0, w0 = shape[:2]
+    s = 1.0 if not max_side else min(1.0, max_side / max(h0, w0))
+    return max(1, round(w0 * s)), max(1, round(h0 * s))
 
 
 @torch.no_grad()
-def predict_image(model, rgb: np.ndarray, height: int, width: int, device="cpu") -> np.ndarray:
-    """(H0, W0, 3) uint8 RGB -> (H0, W0) float32 depth (metres), predicted at (height, width), resized back."""
+def predict_image(model, rgb: np.ndarray, height: int, width: int, device="cpu",
+                  max_side: int | None = None) -> np.ndarray:
+    """(H0, W0, 3) uint8 RGB -> (H0, W0) float32 depth (metres), predicted at (height, width), resized back (to a
+    long side of ``max_side`` at most, when given)."""
     from .data.common import check_resolution
     check_resolution(height, width)
     x = cv2.resize(rgb, (width, height), interpolation=cv2.INTER_AREA).astype(np.float32) / 255.0
     x = torch.from_numpy(x.transpose(2, 0, 1))[None].to(device)
-    d = model.predict_depth(x)[0, 0].cpu().numpy()
-    return cv2.resize(d, (rgb.shape[1], rgb.shape[0]), interpolation=cv2.INTER_LINEAR)
+    d = model.predict_depth(x)[0, 0].float().cpu().numpy()
+    return cv2.resize(d, _output_size(rgb.shape, max_side), interpolation=cv2.INTER_LINEAR)
 
 
 def frame_names(files) -> list[str]:
@@ -80,31 +92,44 @@ def iter_frames(path):
         return
     else:
         files = [path]
-    for f, name in zip(files, frame_names(files)):
+    names = frame_names(files)
+    check_images(files)
+    for f, name in zip(files, names):
         bgr = cv2.imread(str(f), cv2.IMREAD_COLOR)
         if bgr is None:
             raise ValueError(f"cannot read image {f} (corrupt or not an image)")
         yield name, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
-def _write_png(path: Path, rgb: np.ndarray) -> None:
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    cv2.imwrite(str(tmp), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-    os.replace(tmp, path)
+def check_images(files) -> None:
+    """ValueError naming the first of ``files`` cut short (:func:`mi_lib.data.image_files.image_complete`) or whose
+    header cannot be read: checked before the first depth map is written, not as the frames are reached."""
+    from .data.image_files import image_complete, image_size
+    for f in files:
+        if not image_complete(f):
+            raise ValueError(f"{f}: truncated image (the end of its data is missing: a copy or download cut short?);"
+                             f" copy it again or move it out of the folder")
+        try:
+            image_size(f)
+        except (OSError, ValueError, IndexError):
+            raise ValueError(f"cannot read image {f} (corrupt or not an image)") from None
 
 
 def predict_path(model, path, out_dir, height: int, width: int, device="cpu", progress: bool = True) -> int:
-    """Predict every frame of ``path`` into ``out_dir``; returns the number of frames written."""
+    """Predict every frame of ``path`` into ``out_dir`` (depth maps of at most ``MAX_OUTPUT_SIDE``, float32);
+    returns the number of frames written. ValueError, before writing it, for a depth map holding NaN or inf."""
     from .viz import colorize_depth
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     n = 0
     for name, rgb in tqdm(iter_frames(path), desc="predict", disable=not progress, unit="frame"):
-        depth = predict_image(model, rgb, height, width, device)
-        _write_png(out / f"{name}_depth.png", colorize_depth(depth))
-        tmp = out / f".{name}_depth.tmp.npy"
-        np.save(tmp, depth.astype(np.float32))
-        os.replace(tmp, out / f"{name}_depth.npy")
+        depth = predict_image(model, rgb, height, width, device, MAX_OUTPUT_SIDE)
+        if not np.isfinite(depth).all():
+            raise ValueError(f"{name}: the model predicted NaN or inf depth (a diverged checkpoint?); "
+                             f"nothing written for it")
+        write_png(out / f"{name}_depth.png", colorize_depth(depth))
+        with atomic_path(out / f"{name}_depth.npy") as tmp:
+            np.save(tmp, depth.astype(np.float32))
         n += 1
     return n
 
@@ -140,6 +165,9 @@ def main(argv=None) -> int:
     p.add_argument("--height", type=int, default=0, help="network input height (default: the training height)")
     p.add_argument("--width", type=int, default=0)
     a = p.parse_args(argv)
+    if Path(a.path).is_dir() and Path(a.out).resolve() == Path(a.path).resolve():
+        raise ValueError(f"--out {a.out} is the input folder: its depth maps would be read as input next time; "
+                         f"choose another folder")
     ckpt = a.checkpoint or shipped_checkpoint(a.shipped)
     model, cfg = load_model(ckpt)
     device = "cuda" if torch.cuda.is_available() else "cpu"

@@ -207,3 +207,133 @@ def test_p_a_full_disk_is_one_line_naming_the_file_and_keeps_nothing_half_writte
     assert "disk full writing" in line and "last.pt" in line
     assert not (out / "report.json").exists()
     assert not [p for p in tmp_path.rglob("*") if ".tmp" in p.name]
+
+
+# -------------------------------------------------------------------------------------------- checkpoints, predict
+def _ckpt_with(tiny_ckpt, path, **changes):
+    """A copy of the tiny checkpoint with ``changes`` (``model``: a function of the state dict)."""
+    ckpt = torch.load(tiny_ckpt, weights_only=True)
+    if "model" in changes:
+        ckpt["model"] = changes.pop("model")(ckpt["model"])
+    ckpt.update(changes)
+    torch.save(ckpt, path)
+    return path
+
+
+def _nan_weights(state):
+    return {k: torch.full_like(v, float("nan")) if v.is_floating_point() else v for k, v in state.items()}
+
+
+@pytest.fixture()
+def pics(frames, tmp_path):
+    return write_images(tmp_path / "pics", frames[:3])
+
+
+def test_b7_predict_refuses_a_damaged_jpeg_before_writing_any_map(frames, tmp_path, tiny_ckpt, capsys):
+    folder = write_images(tmp_path / "pics", frames[:3], ".jpg")
+    bad = folder / "img002.jpg"
+    bad.write_bytes(bad.read_bytes()[: bad.stat().st_size // 2])  # cut short: libjpeg decodes a grey half
+    out = tmp_path / "out"
+    assert predict.main([str(folder), "--checkpoint", str(tiny_ckpt), "--out", str(out)]) == 2
+    assert "img002.jpg" in _err_line(capsys)
+    assert not out.exists() or not list(out.iterdir())  # checked before the first map (P: as it went)
+
+
+def test_b8_predict_refuses_a_checkpoint_with_nan_weights(pics, tmp_path, tiny_ckpt, capsys):
+    ckpt = _ckpt_with(tiny_ckpt, tmp_path / "nan.pt", model=_nan_weights)
+    assert predict.main([str(pics), "--checkpoint", str(ckpt), "--out", str(tmp_path / "out")]) == 2
+    assert "NaN" in _err_line(capsys)
+    assert not (tmp_path / "out").exists()
+
+
+def test_b8_predict_refuses_to_write_a_non_finite_depth_map(pics, tmp_path, tiny_ckpt, monkeypatch):
+    from mi_lib.checkpoint import load_model
+    model, cfg = load_model(tiny_ckpt)
+    monkeypatch.setattr(model, "predict_depth", lambda x: torch.full((1, 1, 64, 64), float("nan")))
+    with pytest.raises(ValueError, match="NaN or inf"):
+        predict.predict_path(model, pics, tmp_path / "out", 64, 64, progress=False)
+    assert not list((tmp_path / "out").glob("*_depth.*"))
+
+
+def test_b9_predict_refuses_an_out_that_is_the_input_folder(pics, tiny_ckpt, capsys):
+    assert predict.main([str(pics), "--checkpoint", str(tiny_ckpt), "--out", str(pics)]) == 2
+    assert "input" in _err_line(capsys)
+    assert sorted(p.name for p in pics.iterdir()) == ["img000.png", "img001.png", "img002.png"]
+
+
+def test_b10_a_checkpoint_of_a_future_format_is_refused_at_load(tmp_path, tiny_ckpt):
+    from mi_lib.checkpoint import CheckpointError, load_model
+    ckpt = _ckpt_with(tiny_ckpt, tmp_path / "future.pt", format="mi_lib-2")
+    with pytest.raises(CheckpointError, match="mi_lib-2.*newer"):
+        load_model(ckpt)
+    odd = _ckpt_with(tiny_ckpt, tmp_path / "odd.pt", format="other-1")
+    with pytest.raises(CheckpointError, match="other-1"):
+        load_model(odd)
+
+
+def test_p_evaluate_with_nan_weights_names_the_weights(tmp_path, tiny_ckpt, capsys):
+    from mi_lib import evaluate
+    ckpt = _ckpt_with(tiny_ckpt, tmp_path / "nan.pt", model=_nan_weights)
+    assert evaluate.main(["--checkpoint", str(ckpt), "--out", str(tmp_path / "ev")]) == 2
+    line = _err_line(capsys)
+    assert "NaN" in line and "median" not in line
+
+
+def test_p_a_text_file_as_checkpoint_says_it_is_not_one(tmp_path):
+    from mi_lib.checkpoint import CheckpointError, load_checkpoint
+    path = tmp_path / "notes.pt"
+    path.write_text("epoch 3: loss 0.12\n")
+    with pytest.raises(CheckpointError, match=r"not a PyTorch checkpoint"):
+        load_checkpoint(path)
+
+
+def test_p_a_full_disk_in_predict_names_the_file_and_leaves_no_temporary_file(pics, tmp_path, tiny_ckpt, capsys,
+                                                                              monkeypatch):
+    def full(*a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device")
+    monkeypatch.setattr("mi_lib.predict.np.save", full)
+    out = tmp_path / "out"
+    assert predict.main([str(pics), "--checkpoint", str(tiny_ckpt), "--out", str(out)]) == 2
+    line = _err_line(capsys)
+    assert "disk full writing" in line and "img000_depth.npy" in line
+    assert not [p for p in out.iterdir() if "tmp" in p.name]
+
+
+def test_p_predict_bounds_the_size_of_a_big_image_and_writes_float32(tmp_path, tiny_ckpt):
+    from mi_lib.checkpoint import load_model
+    model, _ = load_model(tiny_ckpt)
+    big = tmp_path / "big"
+    big.mkdir()
+    cv2.imwrite(str(big / "huge.png"), np.full((3000, 4000, 3), 128, np.uint8))
+    assert predict.predict_path(model, big, tmp_path / "out", 64, 64, progress=False) == 1
+    depth = np.load(tmp_path / "out" / "huge_depth.npy")
+    assert depth.dtype == np.float32 and max(depth.shape) == predict.MAX_OUTPUT_SIDE
+    assert depth.shape[1] / depth.shape[0] == pytest.approx(4 / 3, rel=0.01)
+    assert cv2.imread(str(tmp_path / "out" / "huge_depth.png")).shape[:2] == depth.shape
+
+
+@pytest.mark.parametrize("ext", [".m4v", ".mpg", ".mpeg"])
+def test_p_predict_reads_the_videos_own_room_reads(frames, tmp_path, tiny_ckpt, ext):
+    from mi_lib.data.folder import VIDEO_EXTS
+    from mi_lib.checkpoint import load_model
+    avi, path = tmp_path / "clip.avi", tmp_path / f"clip{ext}"
+    writer = cv2.VideoWriter(str(avi), cv2.VideoWriter_fourcc(*"MJPG"), 10, (W, H))
+    if not writer.isOpened():
+        pytest.skip("no MJPG encoder")
+    for rgb in frames[:2]:
+        writer.write(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    writer.release()
+    avi.rename(path)  # the decoder goes by the content; the name is what predict looked at
+    assert ext in VIDEO_EXTS
+    model, _ = load_model(tiny_ckpt)
+    assert predict.predict_path(model, path, tmp_path / "out", 64, 64, progress=False) == 2
+
+
+def test_p_outputs_are_readable_by_the_others_sharing_the_folder(pics, tmp_path, tiny_ckpt):
+    from mi_lib.data.io import write_text
+    assert predict.main([str(pics), "--checkpoint", str(tiny_ckpt), "--out", str(tmp_path / "out")]) == 0
+    write_text(tmp_path / "out" / "note.txt", "x")
+    modes = {p.name: p.stat().st_mode & 0o777 for p in (tmp_path / "out").iterdir()}
+    umask = os.umask(0)
+    os.umask(umask)
+    assert set(modes.values()) == {0o666 & ~umask}, modes
