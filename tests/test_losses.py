@@ -10,18 +10,34 @@ from mi_lib import losses
 C1, C2 = 0.01 ** 2, 0.03 ** 2
 
 
-def _ssim_reference(x, y):
-    """Monodepth2's SSIM module, verbatim (avg_pool on reflection-padded input)."""
-    pad = torch.nn.ReflectionPad2d(1)
-    x, y = pad(x), pad(y)
-    pool = lambda t: F.avg_pool2d(t, 3, 1)  # noqa: E731
-    mu_x, mu_y = pool(x), pool(y)
-    sigma_x = pool(x ** 2) - mu_x ** 2
-    sigma_y = pool(y ** 2) - mu_y ** 2
-    sigma_xy = pool(x * y) - mu_x * mu_y
-    n = (2 * mu_x * mu_y + C1) * (2 * sigma_xy + C2)
-    d = (mu_x ** 2 + mu_y ** 2 + C1) * (sigma_x + sigma_y + C2)
-    return torch.clamp((1 - n / d) / 2, 0, 1)
+def _dssim_from_definition(x, y):
+    """(1 - SSIM) / 2 clamped to [0, 1], written from the SSIM paper's definition (Wang, Bovik, Sheikh, Simoncelli,
+    IEEE TIP 2004, Eq. 6-16) pixel by pixel in float64: a 3x3 window of uniform weights w_i = 1/9 around each pixel,
+    the image mirrored at its border without repeating the edge pixel (index -1 reads 1, index H reads H - 2), the
+    weighted statistics mu = sum w x, sigma^2 = sum w (x - mu)^2, sigma_xy = sum w (x - mu_x)(y - mu_y), and SSIM as
+    the product of luminance l, contrast c and structure s with C3 = C2 / 2 (the paper's Eq. 13 follows from it)."""
+    B, C, H, W = x.shape
+    xs, ys = x.detach().double().tolist(), y.detach().double().tolist()
+    mirror = lambda i, n: -i if i < 0 else (2 * (n - 1) - i if i >= n else i)  # noqa: E731
+    C3 = C2 / 2
+    out = torch.zeros(B, C, H, W, dtype=torch.float64)
+    for b in range(B):
+        for ch in range(C):
+            for i in range(H):
+                for j in range(W):
+                    win = [(mirror(i + di, H), mirror(j + dj, W)) for di in (-1, 0, 1) for dj in (-1, 0, 1)]
+                    a = [xs[b][ch][r][c] for r, c in win]
+                    v = [ys[b][ch][r][c] for r, c in win]
+                    mx, my = sum(a) / 9, sum(v) / 9
+                    vx = sum((t - mx) ** 2 for t in a) / 9
+                    vy = sum((t - my) ** 2 for t in v) / 9
+                    cxy = sum((t - mx) * (u - my) for t, u in zip(a, v)) / 9
+                    sx, sy = math.sqrt(vx), math.sqrt(vy)
+                    lum = (2 * mx * my + C1) / (mx ** 2 + my ** 2 + C1)
+                    con = (2 * sx * sy + C2) / (vx + vy + C2)
+                    struct = (cxy + C3) / (sx * sy + C3)
+                    out[b, ch, i, j] = min(max((1 - lum * con * struct) / 2, 0.0), 1.0)
+    return out.to(x.dtype)
 
 
 def _K(b, fx, fy, cx, cy, dtype=torch.float64):
@@ -47,7 +63,7 @@ def test_box_filter_equals_avg_pool():
     assert torch.allclose(out, ref, atol=1e-6, rtol=0)
 
 
-def test_dssim_zero_symmetric_and_matches_monodepth2():
+def test_dssim_zero_symmetric_and_matches_the_definition():
     g = torch.Generator().manual_seed(1)
     x = torch.rand(2, 3, 12, 16, generator=g, dtype=torch.float64)
     y = (x + 0.2 * torch.randn(x.shape, generator=g, dtype=torch.float64)).clamp(0, 1)
@@ -55,10 +71,10 @@ def test_dssim_zero_symmetric_and_matches_monodepth2():
     d = losses.dssim(x, y)
     assert d.shape == x.shape
     assert torch.allclose(d, losses.dssim(y, x), atol=1e-12)
-    assert torch.allclose(d, _ssim_reference(x, y), atol=1e-10)
+    assert torch.allclose(d, _dssim_from_definition(x, y), atol=1e-10)
     assert (d >= 0).all() and (d <= 1).all() and d.max() > 0.01
     # float32 stays close to the reference too
-    assert torch.allclose(losses.dssim(x.float(), y.float()), _ssim_reference(x.float(), y.float()), atol=1e-4)
+    assert torch.allclose(losses.dssim(x.float(), y.float()), _dssim_from_definition(x.float(), y.float()), atol=1e-4)
 
 
 def test_dssim_constant_images_analytic():
@@ -68,6 +84,18 @@ def test_dssim_constant_images_analytic():
     # sigmas are 0 -> SSIM = (2ab + C1) / (a^2 + b^2 + C1)
     expect = (a - b) ** 2 / (2 * (a * a + b * b + C1))
     assert torch.allclose(losses.dssim(x, y), torch.full_like(x, expect), atol=1e-12)
+    assert torch.allclose(_dssim_from_definition(x, y), torch.full_like(x, expect), atol=1e-12)  # the oracle too
+
+
+def test_dssim_of_an_offset_image_is_the_luminance_term_alone():
+    """y = x + d leaves every local variance and covariance as it is: c * s = 1, so SSIM = l of the local means."""
+    g = torch.Generator().manual_seed(4)
+    x = 0.2 + 0.5 * torch.rand(1, 1, 6, 7, generator=g, dtype=torch.float64)
+    d = 0.1
+    mu = F.avg_pool2d(F.pad(x, (1, 1, 1, 1), mode="reflect"), 3, 1)  # the 3x3 local means
+    lum = (2 * mu * (mu + d) + C1) / (mu ** 2 + (mu + d) ** 2 + C1)
+    assert torch.allclose(losses.dssim(x, x + d), (1 - lum) / 2, atol=1e-12)
+    assert torch.allclose(_dssim_from_definition(x, x + d), (1 - lum) / 2, atol=1e-12)
 
 
 def test_dssim_rejects_bad_shapes():
@@ -95,11 +123,11 @@ def test_photometric_error_identical_and_constant_offset():
     assert torch.allclose(got, torch.full((1, 1, 6, 7), expect, dtype=torch.float64))
 
 
-def test_photometric_error_matches_monodepth2_and_gradcheck():
+def test_photometric_error_matches_the_definition_and_gradcheck():
     g = torch.Generator().manual_seed(3)
     x = torch.rand(1, 2, 5, 6, generator=g, dtype=torch.float64, requires_grad=True)
     y = torch.rand(1, 2, 5, 6, generator=g, dtype=torch.float64)
-    ref = 0.85 * _ssim_reference(x, y).mean(1, True) + 0.15 * (x - y).abs().mean(1, True)
+    ref = 0.85 * _dssim_from_definition(x, y).mean(1, True) + 0.15 * (x - y).abs().mean(1, True)
     assert torch.allclose(losses.photometric_error(x, y), ref, atol=1e-10)
     assert torch.autograd.gradcheck(lambda a: losses.photometric_error(a, y), (x,), eps=1e-6, atol=1e-5)
 
@@ -229,7 +257,7 @@ def _toy_batch(B=2, H=16, W=24, scales=(0, 1, 2, 3), seed=0, grad=True):
 def _monodepth2_reference(inputs, outputs, scales, tau):
     """Monodepth2's compute_losses (default options) written out independently."""
     def reproj(pred, target):
-        return 0.85 * _ssim_reference(pred, target).mean(1, True) + 0.15 * (target - pred).abs().mean(1, True)
+        return 0.85 * _dssim_from_definition(pred, target).mean(1, True) + 0.15 * (target - pred).abs().mean(1, True)
 
     total = 0
     target = inputs[("color", 0, 0)]

@@ -50,7 +50,7 @@ def test_constraints_pin_every_dependency_within_pyprojects_ranges():
 
 def test_top_level_layout():
     allowed = {"notebooks", "mi_lib", "data_scripts", "tests", "environment.yml", "README.md", "pyproject.toml",
-               "constraints.txt", "Makefile", ".ci", ".git", ".gitignore", ".venv", "runs"}
+               "constraints.txt", "LICENSE", "THIRD_PARTY.md", "Makefile", ".ci", ".git", ".gitignore", ".venv", "runs"}
     extra = {p.name for p in ROOT.iterdir()} - allowed
     extra = {e for e in extra if not e.startswith(".") and not e.endswith(".egg-info")}
     assert not extra, f"unexpected top-level entries: {sorted(extra)}"
@@ -72,3 +72,13 @@ def test_mi_lib_train_is_always_the_module():
     assert isinstance(importlib.import_module("mi_lib.train"), types.ModuleType)
     assert isinstance(mi_lib.train, types.ModuleType) and callable(mi_lib.train.train)
     assert "train" not in mi_lib.__all__
+
+
+def test_licence_and_attributions_are_present():
+    """MIT, as pyproject says, and the shipped data's own licence named beside it."""
+    assert (ROOT / "LICENSE").read_text().startswith("MIT License")
+    assert tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["license"] == {"text": "MIT"}
+    third = (ROOT / "THIRD_PARTY.md").read_text()
+    for shipped in sorted((ROOT / "mi_lib" / "samples").iterdir()):
+        if shipped.is_dir():
+            assert (shipped / "LICENSE").is_file() and f"mi_lib/samples/{shipped.name}/" in third, shipped.name
