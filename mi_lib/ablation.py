@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 from .checkpoint import load_model, shipped_checkpoint
-from .cli import user_errors
+from .cli import description, user_errors
 from .config import resolve
 from .data.loader import make_dataset
 from .evaluate import evaluate_depth_model, protocol_for, write_json
@@ -232,7 +232,7 @@ def _seeds_main(a: argparse.Namespace, argv_used) -> int:
 
 @user_errors
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m mi_lib.ablation", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m mi_lib.ablation", description=description(__doc__))
     p.add_argument("--out", default="runs/ablation")
     p.add_argument("--steps", type=int, default=0,
                    help="optimiser steps per preset, the shared budget (default: the config's train.max_steps)")
@@ -252,6 +252,10 @@ def main(argv=None) -> int:
     p.add_argument("--ship", default="", metavar="DIR", help="with --seeds: copy the scores (ablation_seeds.json) "
                    "and each trained seed's logs into DIR (e.g. mi_lib/checkpoints/seeds/walkthrough)")
     a = p.parse_args(argv)
+    unknown = [s for s in a.presets.split(",") if s and s not in table_presets(a.table)]
+    if unknown:
+        raise ValueError(f"--presets {','.join(unknown)}: not a row of Table {a.table} (its rows: "
+                         f"{', '.join(table_presets(a.table))})")
     if a.seeds:
         return _seeds_main(a, sys.argv[1:] if argv is None else argv)
     if a.ship:

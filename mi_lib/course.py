@@ -31,6 +31,7 @@ import argparse
 import ast
 import builtins
 import copy
+import hashlib
 import json
 import os
 import sys
@@ -119,21 +120,46 @@ def _write_atomic(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+EDITION_MANIFEST = ".edition.json"  # in a student edition: {notebook name: sha256 of the text written}
+
+
+def _sha(text: str) -> str:
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _worked_in(out: Path, texts: dict[str, str]) -> list[str]:
+    """Names of the notebooks in ``out`` that differ both from what is to be written (``texts``) and from what
+    the last edition wrote there (``EDITION_MANIFEST``): a student has worked in them."""
+    manifest = out / EDITION_MANIFEST
+    written = json.loads(manifest.read_text()) if manifest.is_file() else {}
+    return [name for name, text in texts.items() if (out / name).is_file()
+            and (old := (out / name).read_text()) != text and written.get(name) != _sha(old)]
+
+
 def write_student_edition(src: Path, out: Path) -> list[Path]:
-    """Write the student edition of every ``NN_*.ipynb`` in ``src`` (and its ``sanitize.cfg``) into ``out``."""
+    """Write the student edition of every ``NN_*.ipynb`` in ``src`` (and its ``sanitize.cfg``) into ``out``.
+
+    A notebook of ``out`` a student has worked in (changed since the edition wrote it) is never overwritten:
+    ValueError naming them, before anything is written."""
+    from .data.io import write_text
     src, out = Path(src), Path(out)
     if out.resolve() == src.resolve():
         raise ValueError(f"the student edition must not overwrite the course: --out {out} is the source folder")
     notebooks = sorted(src.glob("[0-9][0-9]_*.ipynb"))
     if not notebooks:
         raise ValueError(f"no course notebooks (NN_*.ipynb) in {src}")
+    texts = {p.name: json.dumps(student_notebook(json.loads(p.read_text())), indent=1, ensure_ascii=False) + "\n"
+             for p in notebooks}
+    worked = _worked_in(out, texts) if out.is_dir() else []
+    if worked:
+        raise ValueError(f"{out} holds a student's answers ({', '.join(worked)} changed since the edition wrote "
+                         f"them): they would be overwritten; write the new edition with another --out, or move "
+                         f"{out} away first")
     out.mkdir(parents=True, exist_ok=True)
-    written = []
-    for p in notebooks:
-        nb = student_notebook(json.loads(p.read_text()))
-        _write_atomic(out / p.name, json.dumps(nb, indent=1, ensure_ascii=False) + "\n")
-        written.append(out / p.name)
-    return written
+    for name, text in texts.items():
+        write_text(out / name, text)
+    write_text(out / EDITION_MANIFEST, json.dumps({name: _sha(text) for name, text in texts.items()}, indent=1))
+    return [out / name for name in texts]
 
 
 def graded_results(path: Path, timeout: int = 600, cwd: Path | None = None) -> dict[str, bool]:

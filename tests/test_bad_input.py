@@ -337,3 +337,61 @@ def test_p_outputs_are_readable_by_the_others_sharing_the_folder(pics, tmp_path,
     umask = os.umask(0)
     os.umask(umask)
     assert set(modes.values()) == {0o666 & ~umask}, modes
+
+
+# --------------------------------------------------------------------------------------------- config, course, CLIs
+@pytest.mark.parametrize("item", ["train.max_steps=true", "train.batch_size=false", "train.lr=true"])
+def test_b11_a_boolean_for_a_number_key_is_refused(item):
+    from mi_lib.config import resolve
+    with pytest.raises(ValueError, match="expects a"):
+        resolve("full", overrides=[item])
+
+
+@pytest.mark.parametrize("item, what", [("model.frame_ids=[0,0,0]", "frame_ids"), ("model.frame_ids=[1,0,-1]",
+                                        "frame_ids"), ("model.scales=[]", "scales"), ("model.scales=[0,7]", "scales")])
+def test_p_bad_frame_ids_or_scales_are_refused_before_writing(tmp_path, capsys, item, what):
+    from mi_lib.train import main as train_main
+    out = tmp_path / "run"
+    assert train_main(["--preset", "full", "--out", str(out), "--set", item]) == 2
+    assert what in _err_line(capsys)
+    assert not out.exists()
+
+
+def _edition(tmp_path):
+    from mi_lib.course import write_student_edition
+    src = tmp_path / "course"
+    src.mkdir()
+    nb = {"cells": [{"cell_type": "code", "metadata": {}, "source": "x = 1\n", "outputs": [],
+                     "execution_count": None}], "metadata": {}, "nbformat": 4, "nbformat_minor": 5}
+    (src / "01_a.ipynb").write_text(json.dumps(nb))
+    return src, write_student_edition
+
+
+def test_b12_the_student_edition_never_overwrites_a_students_answers(tmp_path):
+    src, write = _edition(tmp_path)
+    out = tmp_path / "student"
+    [path] = write(src, out)
+    write(src, out)  # unchanged since written: rewritten
+    path.write_text(path.read_text().replace("x = 1", "x = 42  # my answer"))
+    with pytest.raises(ValueError, match="answers.*01_a.ipynb"):
+        write(src, out)
+    assert "my answer" in path.read_text()
+
+
+def test_b12_the_course_cli_says_so_in_one_line(tmp_path, capsys):
+    from mi_lib import course
+    src, write = _edition(tmp_path)
+    out = tmp_path / "student"
+    [path] = write(src, out)
+    path.write_text(path.read_text().replace("x = 1", "x = 42"))
+    assert course.main(["student", "--src", str(src), "--out", str(out)]) == 2
+    assert "01_a.ipynb" in _err_line(capsys) and "x = 42" in path.read_text()
+
+
+def test_p_ablation_with_an_unknown_preset_is_one_line(tmp_path, capsys):
+    from mi_lib import ablation
+    assert ablation.main(["--presets", "bogus", "--out", str(tmp_path / "ab"), "--steps", "1"]) == 2
+    assert "bogus" in _err_line(capsys)
+    assert not (tmp_path / "ab").exists()
+
+

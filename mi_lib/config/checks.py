@@ -56,6 +56,22 @@ CHECKS: dict[str, tuple] = {
 }
 
 
+def _whole(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _check_frames_and_scales(cfg: Config) -> None:
+    """model.frame_ids: the target 0 first, then at least one other, distinct integer (the sources); model.scales:
+    one or more distinct decoder scales in 0..4. ValueError naming the key (else the first step, or a KeyError)."""
+    ids, scales = list(cfg.model.frame_ids), list(cfg.model.scales)
+    if not (len(ids) >= 2 and all(map(_whole, ids)) and ids[0] == 0 and len(set(ids)) == len(ids)):
+        raise ValueError(f"config model.frame_ids = {ids!r}: must be 0 (the target) followed by one or more other, "
+                         f"distinct integers (the source frames), e.g. [0, -1, 1]")
+    if not (scales and all(_whole(v) and 0 <= v <= 4 for v in scales) and len(set(scales)) == len(scales)):
+        raise ValueError(f"config model.scales = {scales!r}: must be one or more distinct decoder scales in 0..4, "
+                         f"e.g. [0, 1, 2, 3]")
+
+
 def check_config(cfg: Config) -> Config:
     """Refuse values that would train nonsense or crash mid-run: raise ValueError with one line naming the first
     bad key and its value (e.g. ``train.lr = -0.001: must be > 0``; any NaN or infinite float, e.g. ``train.lr =
@@ -82,6 +98,7 @@ def check_config(cfg: Config) -> Config:
     if cfg.model.max_depth <= cfg.model.min_depth:
         raise ValueError(f"config model.max_depth = {cfg.model.max_depth!r}: must be > model.min_depth "
                          f"({cfg.model.min_depth!r})")
+    _check_frames_and_scales(cfg)
     bad = [e for e in cfg.train.lr_decay_epochs if not e >= 0]
     if bad:
         raise ValueError(f"config train.lr_decay_epochs = {list(cfg.train.lr_decay_epochs)!r}: epochs must be >= 0")

@@ -26,6 +26,8 @@ def _coerce(value, current, key: str = ""):
     try:
         if isinstance(current, tuple):
             return tuple(value) if isinstance(value, (list, tuple)) else (value,)
+        if isinstance(value, bool) and not isinstance(current, bool) and isinstance(current, (int, float)):
+            raise ValueError  # YAML's true / false: not a number (``int(True)`` would silently be 1)
         if isinstance(current, bool):
             if isinstance(value, str):
                 if value.lower() not in ("true", "false", "1", "0", "yes", "no"):
