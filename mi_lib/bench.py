@@ -171,7 +171,8 @@ def bench_make_synthetic(quick: bool) -> None:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m mi_lib.bench", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m mi_lib.bench",
+                                description=" ".join(__doc__.split("\n\n")[0].split()))  # the first paragraph
     p.add_argument("--device", default="auto")
     p.add_argument("--quick", action="store_true", help="fewer steps and presets")
     p.add_argument("--only", default="", help="comma list of sections: step,presets,inference,data,write")

@@ -17,7 +17,7 @@ import sys
 from .checkpoint import CheckpointError, NonFiniteWeights
 from .train_step import NonFiniteLoss
 
-__all__ = ["USER_ERRORS", "EXIT_USER_ERROR", "user_errors"]
+__all__ = ["USER_ERRORS", "EXIT_USER_ERROR", "user_errors", "description"]
 
 EXIT_USER_ERROR = 2  # what argparse returns for a bad command line, too
 
@@ -36,3 +36,9 @@ def user_errors(main):
             print(f"error: {e}", file=sys.stderr)
             return EXIT_USER_ERROR
     return wrapped
+
+
+def description(doc: str) -> str:
+    """A command's ``--help`` description: the first paragraph of its module docstring, whole (its first line alone
+    stops mid-sentence)."""
+    return " ".join(doc.strip().split("\n\n")[0].split())

@@ -22,7 +22,7 @@ import torch
 from tqdm.auto import tqdm
 
 from .checkpoint import load_model, shipped_checkpoint
-from .cli import user_errors
+from .cli import description, user_errors
 from .config import check_config, resolve
 from .data.loader import make_dataset
 from .evaluate import evaluate_depth_model, format_table, protocol_for, write_json
@@ -198,7 +198,7 @@ def run_demo(out_dir="runs/demo", minutes: float = 6.0, from_scratch: bool = Fal
 
 @user_errors
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m mi_lib.demo", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m mi_lib.demo", description=description(__doc__))
     p.add_argument("--out", default="runs/demo")
     p.add_argument("--minutes", type=float, default=6.0,
                    help="training budget in minutes (fractions allowed; 0: no limit, the recipe's epochs)")

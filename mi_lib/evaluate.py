@@ -22,7 +22,7 @@ import torch
 import torch.nn.functional as F
 from tqdm.auto import tqdm
 
-from .cli import user_errors
+from .cli import description, user_errors
 from .data.registry import EvalProtocol, get_protocol
 from .metrics import average_errors, compute_ate, compute_rpe, evaluate_depth
 
@@ -248,7 +248,7 @@ def main(argv=None) -> int:
     from .checkpoint import load_model
     from .config import apply_overrides, unaugmented
     from .runlock import check_writable
-    p = argparse.ArgumentParser(prog="python -m mi_lib.evaluate", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m mi_lib.evaluate", description=description(__doc__))
     p.add_argument("--checkpoint", required=True)
     p.add_argument("--data", default=None, help="dataset name (default: the checkpoint's)")
     p.add_argument("--root", default=None)

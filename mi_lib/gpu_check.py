@@ -164,7 +164,8 @@ def _device_name(device) -> str:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m mi_lib.gpu_check", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m mi_lib.gpu_check",
+                                description=" ".join(__doc__.split("\n\n")[0].split()))  # the first paragraph
     p.add_argument("--device", default="cuda", help="cuda (default) | cuda:N | cpu (with --quick only)")
     p.add_argument("--quick", action="store_true", help="tiny sizes: the same code path in seconds")
     p.add_argument("--amp-tol", type=float, default=0.02, help="largest relative AMP - fp32 first-loss difference")

@@ -33,7 +33,7 @@ import cv2
 import numpy as np
 
 from . import footage as fm
-from .cli import user_errors
+from .cli import description, user_errors
 
 __all__ = ["Footage", "load_footage", "make_config", "run", "main"]
 
@@ -354,7 +354,7 @@ def _size(text: str) -> tuple[int, int]:
 
 @user_errors
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m mi_lib.own_room", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m mi_lib.own_room", description=description(__doc__))
     p.add_argument("input", help="a video, an image folder, an RGB-D (7-Scenes layout) or a TUM sequence folder")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--minutes", type=float, default=3.0, help="training budget (wall clock)")

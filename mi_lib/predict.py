@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from .cli import user_errors
+from .cli import description, user_errors
 from .data.folder import VIDEO_EXTS
 from .data.io import atomic_path, write_png
 
@@ -157,7 +157,7 @@ def write_depth_pngs(out_dir, name: str, depth: np.ndarray) -> tuple[Path, Path]
 def main(argv=None) -> int:
     from .checkpoint import load_model, shipped_checkpoint
     from .runlock import check_writable
-    p = argparse.ArgumentParser(prog="python -m mi_lib.predict", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m mi_lib.predict", description=description(__doc__))
     p.add_argument("path", help="an image, a folder of images, or a video")
     p.add_argument("--checkpoint", default=None, help="a checkpoint from mi_lib.train")
     p.add_argument("--shipped", default="full", help="name of a shipped checkpoint (used without --checkpoint)")

@@ -27,7 +27,7 @@ import yaml
 from tqdm.auto import tqdm
 
 from .checkpoint import check_not_shipped, load_checkpoint
-from .cli import user_errors
+from .cli import description, user_errors
 from .config import Config, check_config, resolve
 from .data.loader import make_loader, to_device
 from .device import amp_context, amp_dtype, amp_scaler, dist_info, pick_device
@@ -202,7 +202,7 @@ def _check_set_values(items) -> None:
 
 @user_errors
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m mi_lib.train", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m mi_lib.train", description=description(__doc__))
     p.add_argument("--preset", default=None, help="named preset(s), comma-separated (e.g. full or rp,tiny)")
     p.add_argument("--config", default=None, help="experiment YAML: a path or a name in mi_lib/configs/")
     p.add_argument("--data", default=None, help="synthetic | nyu | euroc | 7scenes | tum | folder")

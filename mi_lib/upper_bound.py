@@ -20,7 +20,7 @@ import torch
 from tqdm.auto import tqdm
 
 from .checkpoint import build_model
-from .cli import user_errors
+from .cli import description, user_errors
 from .config import resolve, unaugmented
 from .data.loader import EpochSampler, make_dataset, make_loader
 from .evaluate import evaluate_depth_model, format_table, protocol_for, write_json
@@ -122,7 +122,7 @@ def layout_prior(dataset, min_depth: float = 0.1, max_depth: float = 20.0, max_s
 
 @user_errors
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m mi_lib.upper_bound", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m mi_lib.upper_bound", description=description(__doc__))
     p.add_argument("--config", default="demo_synthetic")
     p.add_argument("--preset", default=None)
     p.add_argument("--steps", type=int, default=0, help="optimiser steps (default: the config's train.max_steps)")

@@ -395,3 +395,12 @@ def test_p_ablation_with_an_unknown_preset_is_one_line(tmp_path, capsys):
     assert not (tmp_path / "ab").exists()
 
 
+@pytest.mark.parametrize("module", ["own_room", "predict", "train", "evaluate"])
+def test_p_help_describes_the_command_in_whole_sentences(module, capsys):
+    import importlib
+    mod = importlib.import_module(f"mi_lib.{module}")
+    with pytest.raises(SystemExit):
+        mod.main(["--help"])
+    out = capsys.readouterr().out
+    desc = " ".join(out.split("\n\n")[1].split())  # the paragraph after the usage
+    assert desc.endswith((".", ")", ":")), desc
