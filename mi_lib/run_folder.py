@@ -57,6 +57,16 @@ def _swap(stage: Path, out: Path) -> None:
     shutil.rmtree(old, ignore_errors=True)
 
 
+def _lock_subdirs(locks: contextlib.ExitStack, out: Path, subdirs, held: set) -> set:
+    """Take the run lock of each ``out/<sub>`` present and not in ``held`` (ValueError when a live run holds it);
+    returns the subdirs locked now, ``held`` included."""
+    for sub in subdirs:
+        if sub not in held and (out / sub).is_dir():
+            locks.enter_context(run_lock(out / sub))
+            held = held | {sub}
+    return held
+
+
 @contextlib.contextmanager
 def staged_run(out, lock_subdirs=()):
     """Yield the staging folder of ``out`` (locked, with ``out/<sub>`` for each ``lock_subdirs`` present); on
@@ -67,9 +77,7 @@ def staged_run(out, lock_subdirs=()):
     try:
         with contextlib.ExitStack() as locks:
             locks.enter_context(run_lock(out))
-            for sub in lock_subdirs:
-                if (out / sub).is_dir():
-                    locks.enter_context(run_lock(out / sub))
+            held = _lock_subdirs(locks, out, lock_subdirs, set())
             stage = staging_path(out)
             if stage.exists():  # of a run killed before it finished (the lock is ours now)
                 print(f"note: removing {stage}, left by an unfinished run", file=sys.stderr)
@@ -77,6 +85,11 @@ def staged_run(out, lock_subdirs=()):
             stage.mkdir()
             try:
                 yield stage
+            except BaseException:
+                shutil.rmtree(stage, ignore_errors=True)
+                raise
+            try:  # one made meanwhile (a training run started into out/train): refused while it runs
+                _lock_subdirs(locks, out, lock_subdirs, held)
             except BaseException:
                 shutil.rmtree(stage, ignore_errors=True)
                 raise

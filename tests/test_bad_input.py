@@ -404,3 +404,16 @@ def test_p_help_describes_the_command_in_whole_sentences(module, capsys):
     out = capsys.readouterr().out
     desc = " ".join(out.split("\n\n")[1].split())  # the paragraph after the usage
     assert desc.endswith((".", ")", ":")), desc
+
+
+def test_p_a_training_run_started_into_out_meanwhile_is_not_deleted_by_the_swap(tmp_path):
+    import socket
+    from mi_lib.run_folder import staged_run
+    out = tmp_path / "room"
+    with pytest.raises(ValueError, match="in use"):
+        with staged_run(out, lock_subdirs=("train",)) as stage:
+            (stage / "report.json").write_text("{}")
+            (out / "train").mkdir()  # mi_lib.train --out room/train, started while own_room ran
+            (out / "train" / ".lock").write_text(f"{os.getpid()} {socket.gethostname()}\n")
+            (out / "train" / "last.pt").write_bytes(b"its checkpoint")
+    assert (out / "train" / "last.pt").read_bytes() == b"its checkpoint" and not (out / "report.json").exists()
