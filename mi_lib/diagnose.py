@@ -1,0 +1,201 @@
+"""Does a trained model learn from the image? The diagnostics of issue 34, for any checkpoint, each number next to
+the reference it has to beat: ``python -m mi_lib.diagnose CHECKPOINT [--split test]``.
+
+On the model's own world (the checkpoint's config; the synthetic world by default), the test split:
+
+* **depth** (Sec. 4.1's protocol: AbsRel, median scaled per image) next to a constant depth and the **layout
+  prior**, the training split's mean relative depth map, one map for every image
+  (:func:`mi_lib.upper_bound.layout_prior`); a row that does not beat the layout prior ignores its input;
+* **input dependence**: the per-pixel spread across the test images of the median-normalised prediction, over the
+  same of the GT depth (0: one map for every image; 1: as varied as the rooms);
+* **sigmoid use**: the 5-95 % range of the decoder's sigma (Eq. 8, or the relative depth's sigmoid with DF) and
+  the share of pixels within 0.01 of either end (saturated);
+* **pose** (Sec. 3.3, Eq. 12-15): the geodesic rotation error of the final pose, and of the initial PoseNet's with
+  residual stages, next to the GT inter-frame rotation, which is the error of predicting no motion (the identity);
+  the cosine between the predicted and GT translation directions;
+* **photometric loss** (Eq. 3 with the per-pixel minimum and auto-mask, Eq. 1; GT poses, scale 0) of the predicted
+  depth, of the layout prior and of the constant over that of the GT depth: how far the depth is from what the
+  images can teach;
+* **scale S** (Sec. 3.2, DF models): Spearman with the GT median depth and its 5-95 % span.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from . import geometry, losses
+from .checkpoint import load_model, shipped_checkpoint
+from .cli import description, user_errors
+from .config import apply_overrides, unaugmented
+from .data.loader import make_dataset
+from .evaluate import evaluate_depth_model, protocol_for
+from .metrics import evaluate_depth
+from .model import gt_poses
+from .scale_report import scale_vs_room
+from .upper_bound import layout_prior
+
+__all__ = ["input_dependence", "sigmoid_use", "pose_errors", "photometric_ratio", "median_scaled", "diagnose",
+           "format_diagnosis", "main"]
+
+
+def _batches(dataset, n: int, batch_size: int = 8):
+    """Stacked batches of the first ``n`` items of ``dataset`` (every key of the common sample layout)."""
+    for start in range(0, n, batch_size):
+        items = [dataset[i] for i in range(start, min(n, start + batch_size))]
+        yield {k: torch.stack([it[k] for it in items]) for k in items[0] if torch.is_tensor(items[0][k])}
+
+
+def input_dependence(preds: torch.Tensor, gts: torch.Tensor, min_depth: float, max_depth: float) -> float:
+    """preds, gts (N, H, W) metres -> mean per-pixel std over the N images of depth / median (valid pixels of every
+    image), predicted over GT. 0 when the model puts out one map (up to scale) for every image."""
+    valid = ((gts > min_depth) & (gts < max_depth)).all(0)  # (H, W) valid in every image
+    if valid.sum() < 2 or len(preds) < 2:
+        return float("nan")
+
+    def spread(d):  # (N, H, W) -> mean over the valid pixels of the std over images of d / median(d)
+        v = d[:, valid]  # (N, P)
+        return float((v / v.median(dim=1, keepdim=True).values).std(0).mean())
+
+    return spread(preds.double()) / max(spread(gts.double()), 1e-12)
+
+
+def sigmoid_use(sigmas: torch.Tensor, eps: float = 0.01) -> dict:
+    """sigma (any shape) in [0, 1] -> {"p05", "p95" (quantiles), "saturated" (share within ``eps`` of 0 or 1)}."""
+    s = sigmas.flatten().double()
+    q = torch.quantile(s[torch.randperm(len(s), generator=torch.Generator().manual_seed(0))[:100_000]],
+                       torch.tensor([0.05, 0.95], dtype=torch.float64))
+    return {"p05": float(q[0]), "p95": float(q[1]), "saturated": float(((s < eps) | (s > 1 - eps)).double().mean())}
+
+
+def pose_errors(T_pred: torch.Tensor, T_gt: torch.Tensor) -> dict:
+    """T_src_tgt (N, 4, 4) predicted and GT -> {"rot_err_deg" mean geodesic error, "gt_rot_deg" mean GT rotation
+    (= the identity pose's error), "trans_cos" mean cosine of the translation directions}."""
+    Tp, Tg = T_pred.double(), T_gt.double()
+    err = geometry.rotation_angle_deg(torch.linalg.inv(Tg) @ Tp)  # (N,) angle of R_gt^T R_pred
+    tp, tg = Tp[:, :3, 3], Tg[:, :3, 3]
+    cos = (tp * tg).sum(1) / (tp.norm(dim=1) * tg.norm(dim=1)).clamp_min(1e-12)
+    return {"rot_err_deg": float(err.mean()), "gt_rot_deg": float(geometry.rotation_angle_deg(Tg).mean()),
+            "trans_cos": float(cos.mean())}
+
+
+def photometric_ratio(batch: dict, depth: torch.Tensor, frame_ids=(0, -1, 1)) -> float:
+    """Eq. 3 minimum reprojection with auto-mask (Eq. 1) of ``depth`` (B, 1, H, W) under the batch's GT poses, at
+    scale 0: the mean per-pixel loss (no noise on the identity errors)."""
+    target, K, inv_K = batch[("color", 0, 0)], batch[("K", 0)], batch[("inv_K", 0)]
+    T = gt_poses(batch, frame_ids)
+    warped = [geometry.warp(batch[("color", f, 0)], depth, T[f], K, inv_K)[0] for f in T]
+    reproj = torch.cat([losses.photometric_error(w, target) for w in warped], 1)  # (B, n_src, H, W)
+    identity = torch.cat([losses.photometric_error(batch[("color", f, 0)], target) for f in T], 1)
+    loss, _ = losses.min_reprojection(reproj, identity, automask=True, noise=0.0)
+    return float(loss.mean())
+
+
+def median_scaled(depth: torch.Tensor, gt: torch.Tensor, min_depth: float = 0.1, max_depth: float = 20.0):
+    """depth (B, 1, H, W) times each image's median GT over its median prediction (valid GT pixels): the
+    evaluation's median scaling, so a warp with the metric GT poses sees the prediction at the room's scale."""
+    valid = (gt > min_depth) & (gt < max_depth)
+    r = [g[v].median() / d[v].median() for d, g, v in zip(depth, gt, valid)]
+    return depth * torch.stack(r).view(-1, 1, 1, 1)
+
+
+@torch.no_grad()
+def _collect(model, prior, test, n: int, min_depth: float, max_depth: float) -> dict:
+    """One pass over the first ``n`` test items: predictions, sigmas, GT, poses and each batch's Eq. 3 losses of
+    the prediction, the GT, the layout prior and the constant (each median scaled per image)."""
+    out = {k: [] for k in ("pred", "gt", "sigma", "T", "T_init", "T_gt", "batch")}
+    out["loss"] = {k: [] for k in ("model", "gt", "layout_prior", "constant")}
+    for batch in _batches(test, n):
+        o = model(batch, compute_source_depth=False)
+        depth, gt = o[("depth", 0, 0)], batch["depth_gt"]  # (b, 1, H, W)
+        out["pred"].append(depth[:, 0]), out["gt"].append(gt[:, 0]), out["sigma"].append(o[("disp", 0)])
+        for f in model.frame_ids[1:]:
+            out["T"].append(o[("T", f)]), out["T_init"].append(o[("T_init", f)]), out["T_gt"].append(batch[("T_gt", f)])
+        maps = {"model": depth, "gt": gt.clamp_min(min_depth), "constant": torch.ones_like(depth),
+                "layout_prior": prior.predict_depth(batch[("color", 0, 0)])}
+        for k, d in maps.items():
+            d = d if k == "gt" else median_scaled(d, gt, min_depth, max_depth)
+            out["loss"][k].append(photometric_ratio(batch, d, model.frame_ids))
+        out["batch"].append(len(depth))
+    return out
+
+
+def diagnose(model, cfg, split: str = "test", max_samples: int = 0, progress: bool = False) -> dict:
+    """Every diagnostic of the module docstring for ``model`` (trained with ``cfg``) on ``split``, as a dict."""
+    cfg = unaugmented(cfg)  # the frames as they are (the training split feeds the layout prior)
+    proto = protocol_for("synthetic") if cfg.data.name == "synthetic" else protocol_for(cfg.data.name)
+    test = make_dataset(cfg, split, depth=True)
+    n = len(test) if max_samples <= 0 else min(max_samples, len(test))
+    prior = layout_prior(make_dataset(cfg, "train", depth=True), proto.min_depth, proto.max_depth)
+    res = evaluate_depth_model(model, test, proto, max_samples=n, progress=progress)
+    res_prior = evaluate_depth_model(prior, test, proto, max_samples=n, progress=False)
+    c = _collect(model.eval(), prior, test, n, proto.min_depth, proto.max_depth)
+    loss = {k: float(np.average(v, weights=c["batch"])) for k, v in c["loss"].items()}  # per image
+    pred, gt = torch.cat(c["pred"]), torch.cat(c["gt"])
+    rep = {"n": n, "abs_rel": res["model"]["abs_rel"], "abs_rel_constant": res["constant_depth"]["abs_rel"],
+           "abs_rel_layout_prior": res_prior["model"]["abs_rel"],
+           "input_dependence": input_dependence(pred, gt, proto.min_depth, proto.max_depth),
+           "sigmoid": sigmoid_use(torch.cat(c["sigma"])),
+           **{f"{k}_loss_over_gt": loss[k] / loss["gt"] for k in ("model", "layout_prior", "constant")}}
+    rep["abs_rel_over_layout_prior"] = rep["abs_rel"] / rep["abs_rel_layout_prior"]
+    if c["T"]:
+        rep["pose"] = pose_errors(torch.cat(c["T"]), torch.cat(c["T_gt"]))
+        rep["pose_initial"] = pose_errors(torch.cat(c["T_init"]), torch.cat(c["T_gt"]))
+    if getattr(model, "scale_net", None) is not None:
+        sc = scale_vs_room(model, test, proto.min_depth, proto.max_depth, max_samples=n, progress=False)
+        S = sc["S"]
+        rep["scale"] = {"spearman": sc["spearman"], "span_5_95": float(np.quantile(S, 0.95) / np.quantile(S, 0.05)),
+                        "median_m": float(np.median(S))}
+    return rep
+
+
+def format_diagnosis(rep: dict, name: str = "model") -> str:
+    """The report as a few lines of text, each figure beside its reference."""
+    f3 = lambda x: "nan" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.3f}"  # noqa: E731
+    lines = [f"{name}: {rep['n']} test images",
+             f"  depth AbsRel {f3(rep['abs_rel'])}  | layout prior {f3(rep['abs_rel_layout_prior'])} "
+             f"(model / prior {f3(rep['abs_rel_over_layout_prior'])}), constant {f3(rep['abs_rel_constant'])}",
+             f"  input dependence {f3(rep['input_dependence'])}  (0: one map for every image, 1: as varied as GT)",
+             f"  sigmoid 5-95 % {f3(rep['sigmoid']['p05'])}-{f3(rep['sigmoid']['p95'])}, saturated "
+             f"{100 * rep['sigmoid']['saturated']:.1f} % of pixels",
+             f"  photometric loss over the GT depth's (GT poses): model {f3(rep['model_loss_over_gt'])}, layout prior "
+             f"{f3(rep['layout_prior_loss_over_gt'])}, constant {f3(rep['constant_loss_over_gt'])}"]
+    if "pose" in rep:
+        p, q = rep["pose"], rep["pose_initial"]
+        lines.append(f"  rotation error {p['rot_err_deg']:.2f} deg (initial pose {q['rot_err_deg']:.2f}) | identity "
+                     f"(GT motion) {p['gt_rot_deg']:.2f} deg; translation cosine {f3(p['trans_cos'])}")
+    if "scale" in rep:
+        s = rep["scale"]
+        lines.append(f"  scale S: median {s['median_m']:.2f} m, 5-95 % span {s['span_5_95']:.2f}x, Spearman with "
+                     f"the GT median {f3(s['spearman'])}")
+    return "\n".join(lines)
+
+
+@user_errors
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m mi_lib.diagnose", description=description(__doc__))
+    p.add_argument("checkpoint", help="a checkpoint file or run folder, or a shipped name (full, rp, df, monodepth2)")
+    p.add_argument("--split", default="test", choices=("train", "val", "test"))
+    p.add_argument("--max-samples", type=int, default=0, help="images to score (0: the whole split)")
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="config overrides of the world")
+    p.add_argument("--json", default=None, help="also write the report to this file")
+    a = p.parse_args(argv)
+    path = Path(a.checkpoint)
+    model, cfg = load_model(path if path.exists() or path.suffix or "/" in a.checkpoint
+                            else shipped_checkpoint(a.checkpoint))
+    apply_overrides(cfg, a.set)
+    rep = diagnose(model, cfg, a.split, a.max_samples, progress=True)
+    print(format_diagnosis(rep, Path(str(a.checkpoint)).name))
+    if a.json:
+        Path(a.json).write_text(json.dumps(rep, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
