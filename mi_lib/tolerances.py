@@ -21,6 +21,10 @@ and 2 torch threads instead of 1, the largest ``|recomputed - stored|`` over row
 and the notebooks under nbval with the same variables (``--nbval --nbval-current-env --nbval-sanitize-with
 notebooks/sanitize.cfg notebooks/``). The default run of that machine is itself one of these variants: it differs
 from the stored files by as much as they do.
+
+A training run carries such a difference on: after 60-100 optimiser steps it shows in the second or third decimal
+(or decides whether notebook 10's ``init_depth 0.0`` run collapses), so the notebook cells that print a live run's
+result are not output-compared (``# NBVAL_IGNORE_OUTPUT``); the check cells after them assert with margins.
 """
 import math
 
