@@ -115,8 +115,8 @@ def test_format_preset_stats():
     text = L.format_preset_stats(stats).splitlines()
     assert len(text) == 1 + 2 + 2 and text[0].startswith("model")
     # no residual block: the initial pose is the final one
-    assert text[1].split() == ["monodepth2", "0", "0.0549", "0.0549", "1.768", "30.00"]
-    assert text[2].split() == ["full", "1", "0.0575", "0.0309", "1.312", "20.00"]
+    assert text[1].split() == ["monodepth2", "0", "0.0549", "0.0549", "1.768", "30"]
+    assert text[2].split() == ["full", "1", "0.0575", "0.0309", "1.312", "20"]
     assert text[3].split() == ["GT", "pose", "0.0158"] and text[4].split() == ["identity", "0.1191", "0.980"]
 
 

@@ -97,12 +97,13 @@ def format_preset_stats(stats: dict) -> str:
     """{name: stage statistics (as :func:`format_stats`, with "rot_gt")} -> text table, one row per model: its number
     of residual blocks, the photometric error (single warp) of the initial pose A_0 and of the final pose, and the
     final pose's rotation and translation-direction errors; last row the mean GT rotation (the identity pose's
-    rotation error)."""
+    rotation error). The translation-direction error is printed in whole degrees: its second decimal moves with the
+    CPU's float32 kernels (issue 33: 67.575 vs 67.574 under ATEN_CPU_CAPABILITY=default)."""
     lines = [f"{'model':<12}{'residual':>9}{'photo A_0':>11}{'photo final':>13}{'rot err (deg)':>15}"
              f"{'t dir err (deg)':>17}"]
     for name, st in stats.items():
         lines.append(f"{name:<12}{len(st['rot_err']) - 1:>9}{st['photo_once'][0]:>11.4f}{st['photo_once'][-1]:>13.4f}"
-                     f"{st['rot_err'][-1]:>15.3f}{st['trans_dir_err'][-1]:>17.2f}")
+                     f"{st['rot_err'][-1]:>15.3f}{st['trans_dir_err'][-1]:>17.0f}")
     first = next(iter(stats.values()))
     lines.append(f"{'GT pose':<12}{'':>9}{'':>11}{first['gt_photo']:>13.4f}")
     lines.append(f"{'identity':<12}{'':>9}{'':>11}{first['identity_photo']:>13.4f}{first['rot_gt']:>15.3f}")
