@@ -96,9 +96,10 @@ def _video(path: str, spec) -> Footage:
 
 def _images(path: str, spec) -> Footage:
     from .data.folder import list_images
-    from .data.image_files import check_frames
+    from .data.image_files import check_decodes, check_frames
     files = list_images(path)
     h, w = check_frames(files)  # every frame whole and of one size (ValueError naming the first that is not)
+    check_decodes(files)  # and none damaged part-way (OpenCV would decode it with only libjpeg's warning)
     K, source = fm.footage_intrinsics(path, spec, w, h)
     return Footage("images", files, K, (w, h), source,
                    {"name": "folder", "root": path, "extra": {"intrinsics": fm.k_spec(K)}})
@@ -107,7 +108,7 @@ def _images(path: str, spec) -> Footage:
 def _sequence(path: str, spec, depth_scale: float, is_tum: bool) -> Footage:
     """A TUM or an RGB-D (7-Scenes layout) sequence folder, read by its loader (which checks it)."""
     from .data import rgbd, tum
-    from .data.image_files import image_size
+    from .data.image_files import check_decodes, image_size
     extra = {"intrinsics": spec} if spec is not None else {}
     if is_tum:
         seq, own = tum.load_sequence(path, spec), os.path.join(path, "intrinsics.txt")
@@ -117,6 +118,7 @@ def _sequence(path: str, spec, depth_scale: float, is_tum: bool) -> Footage:
         seq = rgbd.load_sequence(path, spec, depth_scale, root=path)
         source = seq.extra["intrinsics_source"]
         extra["depth_scale"] = float(depth_scale)
+    check_decodes(seq.rgb)  # no frame damaged part-way (its header and end are checked by the loader)
     name = "tum" if is_tum else "rgbd"
     return Footage(name, seq.rgb, seq.K, image_size(seq.rgb[0]), source,
                    {"name": name, "root": path, "extra": extra}, has_depth=seq.depth is not None)

@@ -102,9 +102,10 @@ def iter_frames(path):
 
 
 def check_images(files) -> None:
-    """ValueError naming the first of ``files`` cut short (:func:`mi_lib.data.image_files.image_complete`) or whose
-    header cannot be read: checked before the first depth map is written, not as the frames are reached."""
-    from .data.image_files import image_complete, image_size
+    """ValueError naming the first of ``files`` cut short (:func:`mi_lib.data.image_files.image_complete`), whose
+    header cannot be read, or damaged part-way (:func:`~mi_lib.data.image_files.check_decodes`): checked before the
+    first depth map is written, not as the frames are reached."""
+    from .data.image_files import check_decodes, image_complete, image_size
     for f in files:
         if not image_complete(f):
             raise ValueError(f"{f}: truncated image (the end of its data is missing: a copy or download cut short?);"
@@ -113,6 +114,7 @@ def check_images(files) -> None:
             image_size(f)
         except (OSError, ValueError, IndexError):
             raise ValueError(f"cannot read image {f} (corrupt or not an image)") from None
+    check_decodes(files)
 
 
 def predict_path(model, path, out_dir, height: int, width: int, device="cpu", progress: bool = True) -> int:

@@ -145,6 +145,12 @@ def _loop(r: Run, bar, t_start: float, callback) -> str:
             except NonFiniteLoss as e:
                 raise NonFiniteLoss(f"non-finite loss at step {r.step + 1}: {e}; {last_good_text(r.last_good)}") \
                     from None
+            except ValueError as e:  # finite weights too large: the forward pass overflows (inf depth, NaN pose)
+                if r.step == 0 or "finite" not in str(e):
+                    raise
+                raise NonFiniteLoss(f"training diverged at step {r.step + 1}: the forward pass produced non-finite "
+                                    f"values ({e}) from the weights of step {r.step} (learning rate {lr:g} too "
+                                    f"high?); {last_good_text(r.last_good)}") from None
             r.step += 1
             check_weights(r.model, r.step, lr, r.last_good)
             means.add(terms)

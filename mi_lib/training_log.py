@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .data.io import disk_full_named
+
 __all__ = ["MetricsLog", "read_log", "train_log_series"]
 
 
@@ -29,23 +31,41 @@ class MetricsLog:
                 self._rewrite() if kept else self.path.unlink()
 
     def _rewrite(self) -> None:
-        """Write all rows to ``path`` atomically (a temporary file, then os.replace)."""
+        """Write all rows to ``path`` atomically (a temporary file, then os.replace); a full disk is "disk full
+        writing PATH" and leaves ``path`` as it was, with no temporary file."""
         tmp = self.path.with_suffix(".csv.tmp")
-        with open(tmp, "w", newline="") as f:
-            w = csv.DictWriter(f, self.columns)
-            w.writeheader()
-            w.writerows(self.rows)
+        try:
+            with disk_full_named(self.path), open(tmp, "w", newline="") as f:
+                w = csv.DictWriter(f, self.columns)
+                w.writeheader()
+                w.writerows(self.rows)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
         os.replace(tmp, self.path)
 
     def write(self, **row) -> None:
-        self.rows.append(row)
+        """Append one row (the whole log rewritten when it brings a new column). A full disk is "disk full writing
+        PATH": the row is dropped and the log keeps its earlier rows whole."""
         new = [k for k in row if k not in self.columns]
         if new or not self.path.is_file():
+            self.rows.append(row)
             self.columns += new
-            self._rewrite()
-        else:
-            with open(self.path, "a", newline="") as f:
+            try:
+                self._rewrite()
+            except BaseException:
+                self.rows.pop()
+                self.columns = self.columns[:len(self.columns) - len(new)]
+                raise
+            return
+        size = self.path.stat().st_size
+        try:
+            with disk_full_named(self.path), open(self.path, "a", newline="") as f:
                 csv.DictWriter(f, self.columns).writerow(row)
+        except BaseException:
+            os.truncate(self.path, size)  # no half-written row at the end of the log
+            raise
+        self.rows.append(row)
 
 
 def read_log(path) -> list[dict]:

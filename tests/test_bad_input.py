@@ -417,3 +417,74 @@ def test_p_a_training_run_started_into_out_meanwhile_is_not_deleted_by_the_swap(
             (out / "train" / ".lock").write_text(f"{os.getpid()} {socket.gethostname()}\n")
             (out / "train" / "last.pt").write_bytes(b"its checkpoint")
     assert (out / "train" / "last.pt").read_bytes() == b"its checkpoint" and not (out / "report.json").exists()
+
+
+def _damage_mid_stream(path):
+    """Overwrite 40 bytes half-way through a JPEG's scan data with noise: header and end marker stay, so the file
+    is whole by its bytes, and OpenCV decodes it with smeared blocks and only libjpeg's warning on stderr."""
+    b = bytearray(path.read_bytes())
+    sos = b.rfind(b"\xff\xda")
+    mid = (sos + len(b)) // 2
+    b[mid:mid + 40] = np.random.default_rng(0).integers(0, 255, 40, dtype=np.uint8).tobytes()
+    path.write_bytes(bytes(b))
+
+
+def test_p_own_room_refuses_a_jpeg_damaged_mid_stream_before_training(frames, tmp_path, capsys):
+    folder = write_images(tmp_path / "clip", frames, ".jpg")
+    _damage_mid_stream(folder / "img004.jpg")
+    assert cv2.imread(str(folder / "img004.jpg")) is not None  # OpenCV alone would train on it
+    assert own_room.main([str(folder), "--out", str(tmp_path / "room"), *FAST]) == 2
+    line = _err_line(capsys)
+    assert "img004.jpg" in line and "damaged" in line and "Corrupt JPEG" in line
+    assert not (tmp_path / "room").exists()
+
+
+def test_p_predict_refuses_a_jpeg_damaged_mid_stream_before_writing_any_map(frames, tmp_path, tiny_ckpt, capsys):
+    folder = write_images(tmp_path / "pics", frames[:3], ".jpg")
+    _damage_mid_stream(folder / "img001.jpg")
+    out = tmp_path / "out"
+    assert predict.main([str(folder), "--checkpoint", str(tiny_ckpt), "--out", str(out)]) == 2
+    assert "img001.jpg" in _err_line(capsys)
+    assert not out.exists() or not list(out.iterdir())
+
+
+def test_p_clean_jpegs_pass_the_damage_check(frames, tmp_path):
+    from mi_lib.data.image_files import jpeg_damage
+    folder = write_images(tmp_path / "ok", frames[:2], ".jpg")
+    assert all(jpeg_damage(p) is None for p in sorted(folder.iterdir()))
+    assert jpeg_damage(write_images(tmp_path / "png", frames[:1]) / "img000.png") is None  # not a JPEG
+
+
+def test_p_a_diverging_run_names_the_step_and_the_divergence(tmp_path, capsys):
+    """A learning rate far too high: the weights stay finite after step 1 but the next forward pass overflows to
+    inf depth. The message says the run diverged at that step (not only "depth must be finite")."""
+    from mi_lib.train import main as train_main
+    args = ["--preset", "full,tiny", "--set", "data.height=64", "data.width=64", "data.num_scenes=2",
+            "data.frames_per_scene=6", "train.batch_size=2", "train.max_steps=30", "train.lr=1e6", "model.width=8",
+            f"train.out_dir={tmp_path / 'run'}"]
+    assert train_main(args) == 2
+    line = _err_line(capsys)
+    assert "diverged at step 2" in line and "learning rate" in line and "non-finite" in line, line
+
+
+@pytest.mark.parametrize("new_column", [False, True])
+def test_p_a_full_disk_while_logging_names_the_log_and_leaves_no_half_row(tmp_path, monkeypatch, new_column):
+    """log.csv is appended a row at a time (rewritten when a column appears): a full disk part-way through a row is
+    'disk full writing .../log.csv', and the log keeps its earlier rows whole, with no temporary file left."""
+    import csv
+
+    from mi_lib.training_log import MetricsLog, read_log
+    log = MetricsLog(tmp_path / "log.csv")
+    log.write(step=1, loss=0.5)
+    real = csv.DictWriter.writerow
+
+    def full(self, row):
+        self.writer.writerow([str(v)[:2] for v in row.values()][:1])  # part of a row reaches the file
+        raise OSError(errno.ENOSPC, "No space left on device")
+    monkeypatch.setattr(csv.DictWriter, "writerow", full)
+    monkeypatch.setattr(csv.DictWriter, "writerows", lambda self, rows: [full(self, r) for r in rows])
+    with pytest.raises(OSError, match=r"disk full writing .*log\.csv"):
+        log.write(step=2, loss=0.4, **({"lr": 1e-4} if new_column else {}))
+    monkeypatch.setattr(csv.DictWriter, "writerow", real)
+    assert read_log(tmp_path / "log.csv") == [{"step": 1, "loss": 0.5}]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["log.csv"]

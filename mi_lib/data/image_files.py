@@ -1,16 +1,20 @@
 """Image files checked from their bytes, before anything is decoded: the size from a PNG / JPEG header, whether a
 file holds its end (a copy or download cut short keeps a readable header but loses its end), and one size for every
-colour frame of a sequence. Used by every folder reader (:mod:`mi_lib.data.rgbd`, which re-exports them,
+colour frame of a sequence; and, for the few frames of one's own footage, whether a JPEG decodes without damage
+(:func:`check_decodes`). Used by every folder reader (:mod:`mi_lib.data.rgbd`, which re-exports them,
 :mod:`~mi_lib.data.paired`, :mod:`~mi_lib.data.folder`, :mod:`~mi_lib.data.tum`) and by :mod:`mi_lib.own_room`.
 """
 from __future__ import annotations
 
 import os
 import struct
+import tempfile
+
+import cv2
 
 from .io import read_rgb
 
-__all__ = ["image_size", "image_complete", "check_frames"]
+__all__ = ["image_size", "image_complete", "check_frames", "jpeg_damage", "check_decodes"]
 
 
 def image_size(path) -> tuple[int, int]:
@@ -68,3 +72,36 @@ def check_frames(paths) -> tuple[int, int]:
             raise ValueError(f"{p}: colour frame is {s[0]}x{s[1]}, but {os.path.basename(paths[0])} is "
                              f"{sizes[0][0]}x{sizes[0][1]} (the frames of a sequence must share one size)")
     return sizes[0][1], sizes[0][0]
+
+
+def jpeg_damage(path) -> str | None:
+    """libjpeg's complaint while decoding the JPEG ``path`` ("Corrupt JPEG data: ..."), or None when it decodes
+    cleanly or is no JPEG. A JPEG damaged mid-stream keeps its header and its end marker, and OpenCV decodes it
+    with grey or smeared blocks, saying so only on the C library's stderr: that stream is read here."""
+    with open(path, "rb") as fh:
+        if fh.read(2) != b"\xff\xd8":
+            return None
+    with tempfile.TemporaryFile() as err:
+        saved = os.dup(2)
+        os.dup2(err.fileno(), 2)  # libjpeg writes its warnings to the process's fd 2
+        try:
+            img = cv2.imread(os.fspath(path), cv2.IMREAD_COLOR)
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        err.seek(0)
+        said = err.read().decode(errors="replace")
+    lines = [ln.strip() for ln in said.splitlines() if "JPEG" in ln or "jpeg" in ln]
+    if img is None:
+        return lines[0] if lines else "cannot be decoded"
+    return lines[0] if lines else None
+
+
+def check_decodes(paths) -> None:
+    """ValueError naming the first JPEG of ``paths`` that decodes with damage (:func:`jpeg_damage`); decodes each
+    one, so it is for the frames of one clip (own_room, predict), not a whole dataset."""
+    for p in paths:
+        problem = jpeg_damage(p)
+        if problem:
+            raise ValueError(f"{p}: damaged image ({problem}): its data is corrupt part-way through; copy it again "
+                             f"or move it out of the folder")
