@@ -51,9 +51,11 @@ def train(cfg: Config, resume: bool = True, progress: bool = True, callback=None
     ValueError before anything is written, and so do a folder in use by another run (``out_dir/.lock``,
     mi_lib/runlock.py) and a resume whose settings differ from the checkpoint's (``check_resume_config``); a start
     that fails later (data, init checkpoint) leaves ``config.yaml`` and ``log.csv`` as they were. Weights that
-    turn NaN or inf raise NonFiniteWeights (nothing saved) naming the step and the last good checkpoint.
+    turn NaN or inf raise NonFiniteWeights (nothing saved) naming the step and the last good checkpoint. An
+    ``out_dir`` in a shipped model (mi_lib/checkpoints/<name> holding model.pt) is refused: export to a new name.
     """
     check_config(cfg)
+    check_not_shipped(cfg.train.out_dir, "train.out_dir")
     with run_lock(cfg.train.out_dir, enabled=dist_info()[1] == 0) as lock:
         if lock is not None:
             clean_temp_files(cfg.train.out_dir)

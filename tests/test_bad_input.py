@@ -488,3 +488,15 @@ def test_p_a_full_disk_while_logging_names_the_log_and_leaves_no_half_row(tmp_pa
     monkeypatch.setattr(csv.DictWriter, "writerow", real)
     assert read_log(tmp_path / "log.csv") == [{"step": 1, "loss": 0.5}]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["log.csv"]
+
+
+def test_p_train_refuses_an_out_dir_in_a_shipped_model(tmp_path, capsys):
+    """The shipped models are what predict, the demo and the notebooks load: training into one is refused before
+    anything is written (a new folder beside them stays allowed, that is how a model is shipped)."""
+    from mi_lib.checkpoint import SHIPPED_ROOT
+    from mi_lib.train import main as train_main
+    before = {p: p.stat().st_mtime_ns for p in (SHIPPED_ROOT / "full").iterdir()}
+    assert train_main(["--preset", "full,tiny", "--out", str(SHIPPED_ROOT / "full"), "--set",
+                       "train.max_steps=1"]) == 2
+    assert "shipped model" in _err_line(capsys)
+    assert {p: p.stat().st_mtime_ns for p in (SHIPPED_ROOT / "full").iterdir()} == before
