@@ -33,9 +33,7 @@ import builtins
 import copy
 import hashlib
 import json
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 from .cli import user_errors
@@ -111,13 +109,6 @@ def exercises(nb: dict) -> list[dict]:
             if ex is not None:
                 ex["check"], ex["points"] = i, m.get("points", 0)
     return list(found.values())
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
 
 
 EDITION_MANIFEST = ".edition.json"  # in a student edition: {notebook name: sha256 of the text written}

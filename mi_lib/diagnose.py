@@ -28,7 +28,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from . import geometry, losses
 from .checkpoint import load_model, shipped_checkpoint
@@ -36,7 +35,6 @@ from .cli import description, user_errors
 from .config import apply_overrides, unaugmented
 from .data.loader import make_dataset
 from .evaluate import evaluate_depth_model, protocol_for
-from .metrics import evaluate_depth
 from .model import gt_poses
 from .scale_report import scale_vs_room
 from .upper_bound import layout_prior
