@@ -16,10 +16,12 @@ from pathlib import Path
 
 from .checkpoint import load_model, shipped_checkpoint
 from .cli import description, user_errors
-from .config import resolve
+from .config import resolve, unaugmented
 from .data.loader import make_dataset
-from .evaluate import evaluate_depth_model, protocol_for, write_json
+from .diagnose import diagnose
+from .evaluate import protocol_for, write_json
 from .train import train
+from .upper_bound import layout_prior
 
 __all__ = ["ABLATION_ROWS", "TABLE1_LABELS", "run_ablation", "seed_models", "run_seeds", "evaluate_rows",
            "format_ablation", "paper_block", "shipped_name", "seed_run_dir", "pose_stage_shares", "ship_seeds", "main"]
@@ -36,15 +38,20 @@ _PAPER = {1: ("euroc_scale_ablation", "paper (EuRoC V2_01, Table 1)"), 2: ("euro
 
 
 def evaluate_rows(models: dict, cfg, eval_samples: int = 64, progress: bool = False) -> dict:
-    """{preset: model} -> {preset: mean errors} on the synthetic test split, plus "constant_depth"."""
-    test = make_dataset(cfg, "test")
-    rows, const = {}, None
+    """{preset: model} -> {preset: mean errors} on the test split, plus the two references a row must beat,
+    "layout_prior" (the training split's mean relative depth map, one map for every image) and "constant_depth".
+    Each model's row also holds ``input_dependence`` and, where the split has GT poses, ``rot_err_deg`` and
+    ``identity_rot_deg`` (the GT motion: the error of predicting none), from :func:`mi_lib.diagnose.diagnose`."""
+    proto = protocol_for(cfg.data.name)
+    prior = layout_prior(make_dataset(unaugmented(cfg), "train", depth=True), proto.min_depth, proto.max_depth)
+    rows, rep = {}, None
     for name, model in models.items():
-        res = evaluate_depth_model(model, test, protocol_for(cfg.data.name), max_samples=eval_samples,
-                                   progress=progress)
-        rows[name] = res["model"]
-        const = res["constant_depth"]  # the same for every model (it depends only on the GT)
-    rows["constant_depth"] = const
+        rep = diagnose(model, cfg, "test", eval_samples, progress, prior=prior)
+        rows[name] = {**rep["errors"], "input_dependence": rep["input_dependence"]}
+        if "pose" in rep:
+            rows[name].update(rot_err_deg=rep["pose"]["rot_err_deg"], identity_rot_deg=rep["pose"]["gt_rot_deg"])
+    rows["layout_prior"] = rep["errors_layout_prior"]  # the same for every model (they depend only on the GT)
+    rows["constant_depth"] = rep["errors_constant"]
     return rows
 
 
@@ -53,15 +60,25 @@ def format_ablation(rows: dict, budget: str, table: int = 3, data: str = "synthe
     flags = {p: (df, k) for p, df, k in ABLATION_ROWS}
     w = 32 if table == 1 else 16  # Table 1's design names are long
     world = "the synthetic world" if data == "synthetic" else data
+    diag = any("input_dependence" in m for m in rows.values())  # rows of evaluate_rows: two diagnostic columns
     lines = [f"{'Table 1 (scale networks): ' if table == 1 else ''}Ablation on {world} ({budget})",
-             f"{'Model':<{w}}{'DF':>4}{'RP':>4} {'AbsRel':>8}{'SqRel':>8}{'RMS':>8}{'d1':>8}{'d2':>8}{'d3':>8}"]
+             f"{'Model':<{w}}{'DF':>4}{'RP':>4} {'AbsRel':>8}{'SqRel':>8}{'RMS':>8}{'d1':>8}{'d2':>8}{'d3':>8}"
+             + (f"{'dep.':>7}{'rot/id':>8}" if diag else "")]
     for name, m in rows.items():
         df, k = flags.get(name, (None, None))
         if table == 1 and name in TABLE1_LABELS:
             name, df, k = TABLE1_LABELS[name], True, 1
         mark = lambda b: "-" if b is None else ("x" if b else "")  # noqa: E731
-        lines.append(f"{name:<{w}}{mark(df):>4}{'' if k is None else k:>4} {m['abs_rel']:8.3f}{m['sq_rel']:8.3f}"
-                     f"{m['rmse']:8.3f}{m['a1']:8.3f}{m['a2']:8.3f}{m['a3']:8.3f}")
+        line = (f"{name:<{w}}{mark(df):>4}{'' if k is None else k:>4} {m['abs_rel']:8.3f}{m['sq_rel']:8.3f}"
+                f"{m['rmse']:8.3f}{m['a1']:8.3f}{m['a2']:8.3f}{m['a3']:8.3f}")
+        if diag:
+            dep = f"{m['input_dependence']:7.2f}" if "input_dependence" in m else f"{'-':>7}"
+            rot = f"{m['rot_err_deg'] / m['identity_rot_deg']:8.2f}" if "rot_err_deg" in m else f"{'-':>8}"
+            line += dep + rot
+        lines.append(line)
+    if diag:
+        lines.append("dep.: input dependence (0: one map for every image, 1: as varied as the GT); rot/id: rotation "
+                     "error over the identity pose's (above 1: worse than predicting no motion)")
     return "\n".join(lines)
 
 

@@ -109,38 +109,49 @@ def _collect(model, prior, test, n: int, min_depth: float, max_depth: float) -> 
     the prediction, the GT, the layout prior and the constant (each median scaled per image)."""
     out = {k: [] for k in ("pred", "gt", "sigma", "T", "T_init", "T_gt", "batch")}
     out["loss"] = {k: [] for k in ("model", "gt", "layout_prior", "constant")}
+    sources = model.frame_ids[1:]
     for batch in _batches(test, n):
-        o = model(batch, compute_source_depth=False)
+        # a split without source frames or GT poses (NYUv2's labelled test images): depth diagnostics only
+        paired = all(("color_aug", f, 0) in batch and ("T_gt", f) in batch for f in sources)
+        o = model(batch, compute_source_depth=False) if paired else model.depth_forward(batch[("color", 0, 0)])
         depth, gt = o[("depth", 0, 0)], batch["depth_gt"]  # (b, 1, H, W)
         out["pred"].append(depth[:, 0]), out["gt"].append(gt[:, 0]), out["sigma"].append(o[("disp", 0)])
-        for f in model.frame_ids[1:]:
+        out["batch"].append(len(depth))
+        if not paired:
+            continue
+        for f in sources:
             out["T"].append(o[("T", f)]), out["T_init"].append(o[("T_init", f)]), out["T_gt"].append(batch[("T_gt", f)])
         maps = {"model": depth, "gt": gt.clamp_min(min_depth), "constant": torch.ones_like(depth),
                 "layout_prior": prior.predict_depth(batch[("color", 0, 0)])}
         for k, d in maps.items():
             d = d if k == "gt" else median_scaled(d, gt, min_depth, max_depth)
             out["loss"][k].append(photometric_ratio(batch, d, model.frame_ids))
-        out["batch"].append(len(depth))
     return out
 
 
-def diagnose(model, cfg, split: str = "test", max_samples: int = 0, progress: bool = False) -> dict:
-    """Every diagnostic of the module docstring for ``model`` (trained with ``cfg``) on ``split``, as a dict."""
+def diagnose(model, cfg, split: str = "test", max_samples: int = 0, progress: bool = False, prior=None) -> dict:
+    """Every diagnostic of the module docstring for ``model`` (trained with ``cfg``) on ``split``, as a dict (also
+    the full errors of the model, the layout prior and the constant: "errors", "errors_layout_prior",
+    "errors_constant"). ``prior``: a layout prior already made from ``cfg``'s training split (several models of one
+    world share it)."""
     cfg = unaugmented(cfg)  # the frames as they are (the training split feeds the layout prior)
-    proto = protocol_for("synthetic") if cfg.data.name == "synthetic" else protocol_for(cfg.data.name)
+    proto = protocol_for(cfg.data.name)
     test = make_dataset(cfg, split, depth=True)
     n = len(test) if max_samples <= 0 else min(max_samples, len(test))
-    prior = layout_prior(make_dataset(cfg, "train", depth=True), proto.min_depth, proto.max_depth)
+    prior = prior or layout_prior(make_dataset(cfg, "train", depth=True), proto.min_depth, proto.max_depth)
     res = evaluate_depth_model(model, test, proto, max_samples=n, progress=progress)
     res_prior = evaluate_depth_model(prior, test, proto, max_samples=n, progress=False)
     c = _collect(model.eval(), prior, test, n, proto.min_depth, proto.max_depth)
-    loss = {k: float(np.average(v, weights=c["batch"])) for k, v in c["loss"].items()}  # per image
     pred, gt = torch.cat(c["pred"]), torch.cat(c["gt"])
     rep = {"n": n, "abs_rel": res["model"]["abs_rel"], "abs_rel_constant": res["constant_depth"]["abs_rel"],
-           "abs_rel_layout_prior": res_prior["model"]["abs_rel"],
+           "abs_rel_layout_prior": res_prior["model"]["abs_rel"], "errors": res["model"],
+           "errors_layout_prior": res_prior["model"], "errors_constant": res["constant_depth"],
            "input_dependence": input_dependence(pred, gt, proto.min_depth, proto.max_depth),
-           "sigmoid": sigmoid_use(torch.cat(c["sigma"])),
-           **{f"{k}_loss_over_gt": loss[k] / loss["gt"] for k in ("model", "layout_prior", "constant")}}
+           "sigmoid": sigmoid_use(torch.cat(c["sigma"]))}
+    if c["loss"]["gt"]:
+        w = c["batch"][:len(c["loss"]["gt"])]
+        loss = {k: float(np.average(v, weights=w)) for k, v in c["loss"].items()}  # per image
+        rep.update({f"{k}_loss_over_gt": loss[k] / loss["gt"] for k in ("model", "layout_prior", "constant")})
     rep["abs_rel_over_layout_prior"] = rep["abs_rel"] / rep["abs_rel_layout_prior"]
     if c["T"]:
         rep["pose"] = pose_errors(torch.cat(c["T"]), torch.cat(c["T_gt"]))
@@ -161,9 +172,10 @@ def format_diagnosis(rep: dict, name: str = "model") -> str:
              f"(model / prior {f3(rep['abs_rel_over_layout_prior'])}), constant {f3(rep['abs_rel_constant'])}",
              f"  input dependence {f3(rep['input_dependence'])}  (0: one map for every image, 1: as varied as GT)",
              f"  sigmoid 5-95 % {f3(rep['sigmoid']['p05'])}-{f3(rep['sigmoid']['p95'])}, saturated "
-             f"{100 * rep['sigmoid']['saturated']:.1f} % of pixels",
-             f"  photometric loss over the GT depth's (GT poses): model {f3(rep['model_loss_over_gt'])}, layout prior "
-             f"{f3(rep['layout_prior_loss_over_gt'])}, constant {f3(rep['constant_loss_over_gt'])}"]
+             f"{100 * rep['sigmoid']['saturated']:.1f} % of pixels"]
+    if "model_loss_over_gt" in rep:
+        lines.append(f"  photometric loss over the GT depth's (GT poses): model {f3(rep['model_loss_over_gt'])}, "
+                     f"layout prior {f3(rep['layout_prior_loss_over_gt'])}, constant {f3(rep['constant_loss_over_gt'])}")
     if "pose" in rep:
         p, q = rep["pose"], rep["pose_initial"]
         lines.append(f"  rotation error {p['rot_err_deg']:.2f} deg (initial pose {q['rot_err_deg']:.2f}) | identity "

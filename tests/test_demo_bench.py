@@ -118,7 +118,9 @@ def test_ablation_cli_trains_rows_on_one_budget_and_prints_the_table(tmp_path, c
     out = capsys.readouterr().out
     assert rc == 0 and "1 pose-stage + 2 steps per preset" in out
     rows = json.loads((tmp_path / "abl" / "ablation.json").read_text())
-    assert set(rows) == {"monodepth2", "full", "constant_depth"}
+    assert set(rows) == {"monodepth2", "full", "layout_prior", "constant_depth"}  # both references a row must beat
+    assert all(0 <= rows[n]["input_dependence"] and rows[n]["identity_rot_deg"] > 0 for n in ("monodepth2", "full"))
+    assert "layout_prior" in out and "rot/id" in out
     for name in ("monodepth2", "full"):
         assert torch.load(tmp_path / "abl" / name / "last.pt", weights_only=True)["step"] == 2
         assert torch.load(tmp_path / "abl" / name / "stage1" / "last.pt", weights_only=True)["step"] == 1

@@ -84,3 +84,15 @@ def test_cli_prints_the_report_and_writes_json(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "scale S:" in out and "span 1.00x" in out  # df's S is one constant: the dead scale head
     assert (tmp_path / "d.json").read_text().startswith("{")
+
+
+def test_the_ablation_table_carries_both_references_and_the_diagnostic_columns():
+    from mi_lib.ablation import format_ablation
+    err = {"abs_rel": 0.2, "sq_rel": 0.2, "rmse": 0.7, "a1": 0.7, "a2": 0.9, "a3": 0.97}
+    rows = {"monodepth2": {**err, "input_dependence": 0.002, "rot_err_deg": 1.5, "identity_rot_deg": 1.0},
+            "layout_prior": err, "constant_depth": err}
+    lines = format_ablation(rows, "budget").splitlines()
+    assert lines[1].endswith("dep.  rot/id")
+    assert lines[2].split()[-2:] == ["0.00", "1.50"]  # worse than predicting no motion
+    assert lines[3].split()[-2:] == ["-", "-"] and lines[3].startswith("layout_prior")
+    assert "rot/id" not in format_ablation({"constant_depth": err}, "budget")  # plain rows: the old columns
