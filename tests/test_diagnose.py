@@ -96,3 +96,21 @@ def test_the_ablation_table_carries_both_references_and_the_diagnostic_columns()
     assert lines[2].split()[-2:] == ["0.00", "1.50"]  # worse than predicting no motion
     assert lines[3].split()[-2:] == ["-", "-"] and lines[3].startswith("layout_prior")
     assert "rot/id" not in format_ablation({"constant_depth": err}, "budget")  # plain rows: the old columns
+
+
+def test_a_split_without_source_frames_gets_the_depth_diagnostics_only():
+    """NYUv2's labelled test images have no neighbours and no poses: depth, dependence and sigmoid, no pose."""
+    from mi_lib.upper_bound import layout_prior
+    cfg = resolve("full,tiny", "demo_synthetic", ["data.val_scenes=1", "data.val_frames_per_scene=6"])
+    test = make_dataset(cfg, "test")
+
+    class Singles(torch.utils.data.Dataset):
+        def __len__(self):
+            return len(test)
+
+        def __getitem__(self, i):
+            return {k: v for k, v in test[i].items() if not (isinstance(k, tuple) and len(k) == 3 and k[1] != 0)
+                    and not (isinstance(k, tuple) and k[0] == "T_gt")}
+    model, _ = load_pretrained("full")
+    c = D._collect(model.eval(), layout_prior(test), Singles(), 4, 0.1, 20.0)
+    assert c["T"] == [] and c["loss"]["gt"] == [] and len(torch.cat(c["pred"])) == 4
