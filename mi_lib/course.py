@@ -263,8 +263,9 @@ def check_failure_reasons(nb: dict) -> dict[str, str | None]:
         if c is None or s not in code:
             continue
         elsewhere = set().union(*(_bound(trees[i]) for i in code if i < c and i != s))
+        after = set().union(*(_bound(trees[i]) for i in code if s < i < c))  # rebinds the stub before the check
         removed = _bound(trees[s]) - _bound(student_trees[s]) - elsewhere
-        stubbed = _stubbed_functions(student_trees[s]) - (elsewhere - _bound(student_trees[s]))
+        stubbed = _stubbed_functions(student_trees[s]) - after
         reason, bound_here = None, set()
         for stmt in trees[c].body:
             reads, calls = _unconditional_reads(stmt)

@@ -146,6 +146,14 @@ def test_check_failure_reasons_proves_only_what_the_syntax_guarantees(check, pro
     assert (reason is None) if proved is None else reason.startswith(proved), reason
 
 
+def test_check_failure_reasons_follows_where_a_stubbed_function_is_bound():
+    sol = ("code", "def f(x):\n    ### BEGIN SOLUTION\n    return x + 1\n    ### END SOLUTION", SOL)
+    before = _notebook(("code", "def f(x):\n    return 2", None), sol, ("code", "assert f(1) == 2", CHECK))
+    assert check_failure_reasons(before)["ex"].startswith("calls f")  # the stub replaces the earlier f
+    between = _notebook(sol, ("code", "def f(x):\n    return 2", None), ("code", "assert f(1) == 2", CHECK))
+    assert check_failure_reasons(between)["ex"] is None  # rebound after the stub: the check may pass
+
+
 def test_check_failure_reasons_sees_a_function_stub_that_returns_first():
     nb = _notebook(("code", "def f(x):\n    return 0\n    ### BEGIN SOLUTION\n    return x\n    ### END SOLUTION",
                     SOL), ("code", "assert f(1) == 0", CHECK))
