@@ -20,7 +20,7 @@ setup: $(STAMP)
 
 ## the main job: train the full model (tiny width) on the synthetic world, evaluate, write runs/demo/
 demo: $(STAMP)
-	$(PY) -m mi_lib.demo
+	$(PY) -m mi_lib.experiments.demo
 
 ## every test, the course executed once (issue 33): the unit tests (the real-browser test opens every notebook and
 ## moves one widget each; the student edition is built and checked without running it), then the notebooks under
@@ -81,12 +81,12 @@ browser: $(STAMP)
 	  else echo "browser test ready: playwright and $$(command -v chromium)"; fi
 
 bench: $(STAMP)
-	$(PY) -m mi_lib.bench
+	$(PY) -m mi_lib.experiments.bench
 
 ## the GPU check: the faithful full step (256x320 batch 12) with and without AMP, a short synthetic training run
 ## with a resume, one evaluation; one table with the card's name. Without CUDA: one line, exit 3 (nothing checked)
 gpu-check: $(STAMP)
-	$(PY) -m mi_lib.gpu_check $(GPU_CHECK_ARGS)
+	$(PY) -m mi_lib.experiments.gpu_check $(GPU_CHECK_ARGS)
 
 ## re-execute every notebook in place from a clean kernel (outputs are stored in git)
 notebooks: $(STAMP)
@@ -95,7 +95,7 @@ notebooks: $(STAMP)
 
 ## the student edition: every notebook with its exercise solutions removed and outputs cleared (runs/ is not in git)
 student: $(STAMP)
-	$(PY) -m mi_lib.course student --src notebooks --out runs/student
+	$(PY) -m mi_lib.lessons.course student --src notebooks --out runs/student
 
 ## write constraints.txt: every package of .venv at its installed version (run after make test-all passed)
 lock: $(STAMP)

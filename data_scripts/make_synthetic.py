@@ -3,7 +3,7 @@
     python data_scripts/make_synthetic.py --out data/synthetic/train --scenes 8 --frames 60 \\
         --height 96 --width 128 --mode handheld --seed 0 [--split train] [--stride 2] [--overwrite]
 
-A thin CLI over ``mi_lib.data.synthetic.write_sequences``: one ``seq-XX`` folder per scene (frame-XXXXXX.color.png,
+A thin CLI over ``mi_lib.data.synthetic.writer.write_sequences``: one ``seq-XX`` folder per scene (frame-XXXXXX.color.png,
 .depth.png uint16 mm, .pose.txt camera-to-world, camera-intrinsics.txt), each written under a hidden temporary name
 and renamed when complete, then ``<Split>Split.txt`` and, last, the manifest ``synthetic.json``. Until the write is
 complete the folder holds ``.synthetic.incomplete.json`` and the reader refuses it (after Ctrl-C or a kill, re-run with
@@ -23,10 +23,12 @@ sys.path.insert(0, ROOT)
 
 
 def _synthetic():
-    """The module ``mi_lib.data.synthetic``. ``mi_lib`` imports its public names lazily (mi_lib/__init__.py), so this
-    imports the renderer's needs only (torch, numpy, cv2, mi_lib.geometry, mi_lib.data), not the networks."""
-    from mi_lib.data import synthetic
-    return synthetic
+    """``(MODES, SPLITS, write_sequences)`` of the synthetic world, imported here so that this script loads the
+    renderer's needs only (torch, numpy, cv2, mi_lib.geometry, mi_lib.data), not the networks."""
+    from mi_lib.data.synthetic.scene import SPLITS
+    from mi_lib.data.synthetic.trajectory import MODES
+    from mi_lib.data.synthetic.writer import write_sequences
+    return MODES, SPLITS, write_sequences
 
 
 class _Parser(argparse.ArgumentParser):
@@ -36,8 +38,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def main(argv=None) -> int:
-    synthetic = _synthetic()
-    MODES, SPLITS, write_sequences = synthetic.MODES, synthetic.SPLITS, synthetic.write_sequences
+    MODES, SPLITS, write_sequences = _synthetic()
     p = _Parser(description=__doc__.splitlines()[0])
     p.add_argument("--out", required=True, help="output folder (one split per folder)")
     p.add_argument("--scenes", type=int, required=True, help="number of scenes (one sequence each)")

@@ -37,7 +37,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from download import cli, download, extract  # noqa: E402
 
 from mi_lib.data import euroc  # noqa: E402
-from mi_lib.data.io import atomic_path, matrix_to_quat, write_png, write_text  # noqa: E402
+from mi_lib.data.io import atomic_path, write_png, write_text
+from mi_lib.data.quaternion import matrix_to_quat  # noqa: E402
 
 # The ETH Research Collection's DSpace REST bitstream API: a bundle is BASE_URL/<uuid>/content. Source: the EuRoC
 # record https://doi.org/10.3929/ethz-b-000690084 (handle 20.500.11850/690084), the dataset's new home named in

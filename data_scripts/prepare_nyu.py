@@ -35,8 +35,9 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from download import cli, download, extract  # noqa: E402
 
 from mi_lib.data.io import read_rgb, write_png, write_text  # noqa: E402
-from mi_lib.data.nyu import (EDGE_CROP, RGB_DIST, RGB_K, TRAIN_LIST, VAL_LIST, LabeledMat,  # noqa: E402
-                             list_scene_frames, prepared_scenes, read_split_indices, scene_base, undistort_rgb)
+from mi_lib.data.nyu import (EDGE_CROP, RGB_DIST, RGB_K, TRAIN_LIST, VAL_LIST, list_scene_frames, prepared_scenes,
+                             scene_base, undistort_rgb)
+from mi_lib.data.nyu_labeled import LabeledMat, read_split_indices
 
 # Host of every NYU Depth v2 file, as linked from the dataset page https://cs.nyu.edu/~fergus/datasets/nyu_depth_v2.html
 # (formerly https://cs.nyu.edu/~silberman/datasets/nyu_depth_v2.html): nyu_depth_v2/<file> for the labelled .mat and

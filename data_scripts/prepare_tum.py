@@ -19,7 +19,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from download import cli, download, extract  # noqa: E402
 
 from mi_lib.data import tum  # noqa: E402
-from mi_lib.data.io import matrix_to_quat, read_depth_png, read_rgb, write_text  # noqa: E402
+from mi_lib.data.quaternion import matrix_to_quat
+from mi_lib.data.io import read_depth_png, read_rgb, write_text  # noqa: E402
 
 # <cam>/rgbd_dataset_<name>.tgz under this folder, as linked from the TUM download page
 # https://cvg.cit.tum.de/data/datasets/rgbd-dataset/download (TUM publishes no checksum).

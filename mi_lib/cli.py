@@ -14,8 +14,8 @@ from __future__ import annotations
 import functools
 import sys
 
-from .checkpoint import CheckpointError, NonFiniteWeights
-from .train_step import NonFiniteLoss
+from mi_lib.checkpoint import CheckpointError, NonFiniteWeights
+from mi_lib.losses import NonFiniteLoss
 
 __all__ = ["USER_ERRORS", "EXIT_USER_ERROR", "user_errors", "description"]
 

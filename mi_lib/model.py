@@ -8,20 +8,20 @@ Depth. The Monodepth2 depth decoder's sigmoid output sigma (B, 1, H_s, W_s) is t
   (sigma = 0) and depth >= rel_min * S.
   With ``recipe.rel_normalize`` (a CPU-recipe switch) r is divided by its geometric mean over the image, so S is the
   image's geometric-mean depth: otherwise the decoder can put the metres into r itself (r spans 100x) and leave S
-  a constant, which is what the first shipped models did (``python -m mi_lib.scale_report``).
+  a constant, which is what the first shipped models did (``python -m mi_lib.experiments.scale_report``).
 Pose. ``ResidualPoseNet`` (Sec. 3.3) gives the final ``T_src_tgt`` per source; the synthesized views used by the
 loss warp the original source once with that pose (Eq. 2, 4), for each scale's depth upsampled to full size
 (Monodepth2), or, with ``recipe.v1_multiscale``, the source at scale s with the depth at scale s (Monodepth v1).
 ``forward(..., poses=...)`` takes the poses from elsewhere instead (the GT ones of :func:`gt_poses`, for the
-diagnostics and the scale stage: ``model.diagnostics.oracle_pose``, supplied by :func:`mi_lib.train_step.train_step`).
+diagnostics and the scale stage: ``model.diagnostics.oracle_pose``, supplied by :func:`mi_lib.train.step.train_step`).
 
 Precision. Under ``torch.autocast`` (``train.amp``) the networks run in half precision, but depth, scale, poses and
-every warp are computed in float32 with autocast off (:func:`mi_lib.residual_pose.full_precision_warp`): a
+every warp are computed in float32 with autocast off (:func:`mi_lib.networks.residual_pose.full_precision_warp`): a
 half-precision projection puts the sampled pixels up to 0.36 px (float16) or 2.6 px (bfloat16) off at 256x320. The
 losses are float32 too (:func:`mi_lib.losses.total`).
 
 Initialisation. ``config.pretrained`` starts every ResNet encoder (depth, pose, ScaleCNN/ScaleNet's own) from
-torchvision's ImageNet weights, as Monodepth2 and the paper do (:func:`mi_lib.networks.load_imagenet_state_dict`).
+torchvision's ImageNet weights, as Monodepth2 and the paper do (:func:`mi_lib.networks.resnet_encoder.load_imagenet_state_dict`).
 With PyTorch's default init the sigmoid starts near 0.5, i.e. depth ~0.2 m (Monodepth2's range) or
 ~0.02 S (factorized): far nearer than any indoor scene, so the first updates push every pixel far, and a large
 learning rate drives the sigmoid into saturation, where depth is constant and the gradient is gone (measured on the
@@ -34,10 +34,13 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .config import ModelConfig
-from .geometry import depth_to_disp, disp_to_depth
-from .networks import DepthDecoder, ResnetEncoder, decoder_channels, full_precision, scale_net_from_config
-from .residual_pose import ResidualPoseNet, full_precision_warp
+from mi_lib.config.schema import ModelConfig
+from mi_lib.geometry import depth_to_disp, disp_to_depth
+from mi_lib.networks.depth_decoder import DepthDecoder, decoder_channels
+from mi_lib.networks.resnet_encoder import ResnetEncoder
+from mi_lib.networks.layers import full_precision
+from mi_lib.networks.scale_net import scale_net_from_config
+from mi_lib.networks.residual_pose import ResidualPoseNet, full_precision_warp
 
 __all__ = ["MonoIndoor", "gt_poses"]
 
@@ -104,7 +107,7 @@ class MonoIndoor(nn.Module):
     # ----------------------------------------------------------------------------------------------- depth
     def _to_depth(self, disp: torch.Tensor, scale: torch.Tensor | None) -> torch.Tensor:
         """sigma (N, 1, H, W) -> depth (N, 1, H, W) metres (see the module docstring), float32 even under autocast
-        (AMP): the depth feeds the full-precision warps (:func:`mi_lib.residual_pose.full_precision_warp`)."""
+        (AMP): the depth feeds the full-precision warps (:func:`mi_lib.networks.residual_pose.full_precision_warp`)."""
         with torch.autocast(disp.device.type, enabled=False):
             # called through the class so that anything with a ``config`` works (notebook 05's check calls it so)
             return MonoIndoor._to_depth_full(self, full_precision(disp),

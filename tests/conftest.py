@@ -19,7 +19,7 @@ def _one_torch_thread():
 def tiny_ckpt(tmp_path_factory):
     """An untrained ``full`` checkpoint (width 8, 64x64, seed 0, step 3) for the CLI tests (predict, evaluate)."""
     from mi_lib.checkpoint import build_model, save_checkpoint
-    from mi_lib.config import resolve
+    from mi_lib.config.loading import resolve
     d = tmp_path_factory.mktemp("tiny_ckpt")
     cfg = resolve("full", overrides={"model.width": 8, "data.height": 64, "data.width": 64})
     torch.manual_seed(0)

@@ -1,4 +1,4 @@
-"""The ablation's statistics (mi_lib.ablation_stats): known answers for the bootstrap and the seed summary, and the
+"""The ablation's statistics (mi_lib.experiments.statistics): known answers for the bootstrap and the seed summary, and the
 ``--seeds`` CLI on a fake trainer (the real training is covered by the ablation CLI test)."""
 import json
 from pathlib import Path
@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import torch
 
-from mi_lib import ablation
-from mi_lib.ablation_stats import (bootstrap_diff, collapsed_seeds, format_seed_table, room_means, scoring_config,
-                                  seed_summary)
-from mi_lib.config import resolve
+from mi_lib.experiments import ablation
+from mi_lib.experiments.statistics import (bootstrap_diff, collapsed_seeds, format_seed_table, room_means,
+                                           scoring_config, seed_summary)
+from mi_lib.config.loading import resolve
 from mi_lib.checkpoint import build_model
 
 
@@ -120,7 +120,7 @@ def test_ship_copies_the_scores_and_each_trained_seeds_logs(tmp_path, capsys, mo
             "--set", "data.num_scenes=1", "data.frames_per_scene=4", "--ship", str(dst)]
     assert ablation.main(argv) == 0, capsys.readouterr()
     assert json.loads((dst / "ablation_seeds.json").read_text()) == json.loads((out / "ablation_seeds.json").read_text())
-    assert (dst / "command.txt").read_text() == "python -m mi_lib.ablation " + " ".join(argv) + "\n"
+    assert (dst / "command.txt").read_text() == "python -m mi_lib.experiments.ablation " + " ".join(argv) + "\n"
     for preset in ("monodepth2", "df", "rp", "full"):  # seed 0 trains in out/<preset>, seed 2 in out/seed2/<preset>
         for k, src in ((0, preset), (2, f"seed2/{preset}")):
             assert (dst / f"seed{k}" / preset / "log.csv").read_text() == f"{src}/log.csv\n"
@@ -138,7 +138,7 @@ def test_ship_copies_the_scores_and_each_trained_seeds_logs(tmp_path, capsys, mo
 
 
 def test_seeds_cli_prints_each_seeds_final_pose_stage_auto_mask_share(tmp_path, capsys, monkeypatch):
-    from mi_lib.training_log import MetricsLog
+    from mi_lib.train.log import MetricsLog
 
     def fake_train(cfg, resume=True, progress=True):  # a pose-stage log whose share ends at 0.1 * (seed + 1)
         k, run = cfg.train.seed, Path(cfg.train.out_dir)

@@ -11,9 +11,12 @@ import numpy as np
 import pytest
 import torch
 
-from mi_lib import footage as fm
-from mi_lib import own_room, predict
-from mi_lib.data.synthetic import default_intrinsics, make_scene, make_trajectory, render_frame
+from mi_lib.data import footage as fm
+from mi_lib.experiments import own_room
+from mi_lib.evaluate import predict
+from mi_lib.data.synthetic.render import default_intrinsics, render_frame
+from mi_lib.data.synthetic.scene import make_scene
+from mi_lib.data.synthetic.trajectory import make_trajectory
 
 H, W = 96, 128
 FAST = ["--steps", "1", "--size", "64x96", "--minutes", "0"]
@@ -94,7 +97,7 @@ def test_b3_ctrl_c_at_the_first_step_keeps_the_finished_run_and_says_interrupted
 
     def interrupt(*a, **k):
         raise KeyboardInterrupt
-    monkeypatch.setattr("mi_lib.train.train_step", interrupt)
+    monkeypatch.setattr("mi_lib.train.loop.train_step", interrupt)
     assert own_room.main([str(finished[0]), "--out", str(out), "--overwrite", *FAST]) == 130
     err = capsys.readouterr().err
     assert "interrupted" in err and "Traceback" not in err and "error:" not in err
@@ -103,7 +106,7 @@ def test_b3_ctrl_c_at_the_first_step_keeps_the_finished_run_and_says_interrupted
 
 
 def test_p_ctrl_c_during_training_writes_no_done_report(frames, tmp_path, capsys, monkeypatch):
-    from mi_lib import train as train_mod
+    from mi_lib.train import loop as train_mod
     calls = []
     real = train_mod.train_step
 
@@ -112,7 +115,7 @@ def test_p_ctrl_c_during_training_writes_no_done_report(frames, tmp_path, capsys
         if len(calls) == 2:
             raise KeyboardInterrupt
         return real(*a, **k)
-    monkeypatch.setattr("mi_lib.train.train_step", second_step_interrupts)
+    monkeypatch.setattr("mi_lib.train.loop.train_step", second_step_interrupts)
     out = tmp_path / "out"
     args = [str(write_images(tmp_path / "clip", frames)), "--out", str(out), "--steps", "3", "--size", "64x96"]
     assert own_room.main(args) == 130
@@ -272,7 +275,7 @@ def test_b10_a_checkpoint_of_a_future_format_is_refused_at_load(tmp_path, tiny_c
 
 
 def test_p_evaluate_with_nan_weights_names_the_weights(tmp_path, tiny_ckpt, capsys):
-    from mi_lib import evaluate
+    from mi_lib.evaluate import protocols as evaluate
     ckpt = _ckpt_with(tiny_ckpt, tmp_path / "nan.pt", model=_nan_weights)
     assert evaluate.main(["--checkpoint", str(ckpt), "--out", str(tmp_path / "ev")]) == 2
     line = _err_line(capsys)
@@ -291,7 +294,7 @@ def test_p_a_full_disk_in_predict_names_the_file_and_leaves_no_temporary_file(pi
                                                                               monkeypatch):
     def full(*a, **k):
         raise OSError(errno.ENOSPC, "No space left on device")
-    monkeypatch.setattr("mi_lib.predict.np.save", full)
+    monkeypatch.setattr("mi_lib.evaluate.predict.np.save", full)
     out = tmp_path / "out"
     assert predict.main([str(pics), "--checkpoint", str(tiny_ckpt), "--out", str(out)]) == 2
     line = _err_line(capsys)
@@ -342,7 +345,7 @@ def test_p_outputs_are_readable_by_the_others_sharing_the_folder(pics, tmp_path,
 # --------------------------------------------------------------------------------------------- config, course, CLIs
 @pytest.mark.parametrize("item", ["train.max_steps=true", "train.batch_size=false", "train.lr=true"])
 def test_b11_a_boolean_for_a_number_key_is_refused(item):
-    from mi_lib.config import resolve
+    from mi_lib.config.loading import resolve
     with pytest.raises(ValueError, match="expects a"):
         resolve("full", overrides=[item])
 
@@ -350,7 +353,7 @@ def test_b11_a_boolean_for_a_number_key_is_refused(item):
 @pytest.mark.parametrize("item, what", [("model.frame_ids=[0,0,0]", "frame_ids"), ("model.frame_ids=[1,0,-1]",
                                         "frame_ids"), ("model.scales=[]", "scales"), ("model.scales=[0,7]", "scales")])
 def test_p_bad_frame_ids_or_scales_are_refused_before_writing(tmp_path, capsys, item, what):
-    from mi_lib.train import main as train_main
+    from mi_lib.train.loop import main as train_main
     out = tmp_path / "run"
     assert train_main(["--preset", "full", "--out", str(out), "--set", item]) == 2
     assert what in _err_line(capsys)
@@ -358,7 +361,7 @@ def test_p_bad_frame_ids_or_scales_are_refused_before_writing(tmp_path, capsys, 
 
 
 def _edition(tmp_path):
-    from mi_lib.course import write_student_edition
+    from mi_lib.lessons.course import write_student_edition
     src = tmp_path / "course"
     src.mkdir()
     nb = {"cells": [{"cell_type": "code", "metadata": {}, "source": "x = 1\n", "outputs": [],
@@ -379,7 +382,7 @@ def test_b12_the_student_edition_never_overwrites_a_students_answers(tmp_path):
 
 
 def test_b12_the_course_cli_says_so_in_one_line(tmp_path, capsys):
-    from mi_lib import course
+    from mi_lib.lessons import course
     src, write = _edition(tmp_path)
     out = tmp_path / "student"
     [path] = write(src, out)
@@ -389,13 +392,13 @@ def test_b12_the_course_cli_says_so_in_one_line(tmp_path, capsys):
 
 
 def test_p_ablation_with_an_unknown_preset_is_one_line(tmp_path, capsys):
-    from mi_lib import ablation
+    from mi_lib.experiments import ablation
     assert ablation.main(["--presets", "bogus", "--out", str(tmp_path / "ab"), "--steps", "1"]) == 2
     assert "bogus" in _err_line(capsys)
     assert not (tmp_path / "ab").exists()
 
 
-@pytest.mark.parametrize("module", ["own_room", "predict", "train", "evaluate"])
+@pytest.mark.parametrize("module", ["experiments.own_room", "evaluate.predict", "train.loop", "evaluate.protocols"])
 def test_p_help_describes_the_command_in_whole_sentences(module, capsys):
     import importlib
     mod = importlib.import_module(f"mi_lib.{module}")
@@ -408,7 +411,7 @@ def test_p_help_describes_the_command_in_whole_sentences(module, capsys):
 
 def test_p_a_training_run_started_into_out_meanwhile_is_not_deleted_by_the_swap(tmp_path):
     import socket
-    from mi_lib.run_folder import staged_run
+    from mi_lib.experiments.run_folder import staged_run
     out = tmp_path / "room"
     with pytest.raises(ValueError, match="in use"):
         with staged_run(out, lock_subdirs=("train",)) as stage:
@@ -458,7 +461,7 @@ def test_p_clean_jpegs_pass_the_damage_check(frames, tmp_path):
 def test_p_a_diverging_run_names_the_step_and_the_divergence(tmp_path, capsys):
     """A learning rate far too high: the weights stay finite after step 1 but the next forward pass overflows to
     inf depth. The message says the run diverged at that step (not only "depth must be finite")."""
-    from mi_lib.train import main as train_main
+    from mi_lib.train.loop import main as train_main
     args = ["--preset", "full,tiny", "--set", "data.height=64", "data.width=64", "data.num_scenes=2",
             "data.frames_per_scene=6", "train.batch_size=2", "train.max_steps=30", "train.lr=1e6", "model.width=8",
             f"train.out_dir={tmp_path / 'run'}"]
@@ -473,7 +476,7 @@ def test_p_a_full_disk_while_logging_names_the_log_and_leaves_no_half_row(tmp_pa
     'disk full writing .../log.csv', and the log keeps its earlier rows whole, with no temporary file left."""
     import csv
 
-    from mi_lib.training_log import MetricsLog, read_log
+    from mi_lib.train.log import MetricsLog, read_log
     log = MetricsLog(tmp_path / "log.csv")
     log.write(step=1, loss=0.5)
     real = csv.DictWriter.writerow
@@ -494,7 +497,7 @@ def test_p_train_refuses_an_out_dir_in_a_shipped_model(tmp_path, capsys):
     """The shipped models are what predict, the demo and the notebooks load: training into one is refused before
     anything is written (a new folder beside them stays allowed, that is how a model is shipped)."""
     from mi_lib.checkpoint import SHIPPED_ROOT
-    from mi_lib.train import main as train_main
+    from mi_lib.train.loop import main as train_main
     before = {p: p.stat().st_mtime_ns for p in (SHIPPED_ROOT / "full").iterdir()}
     assert train_main(["--preset", "full,tiny", "--out", str(SHIPPED_ROOT / "full"), "--set",
                        "train.max_steps=1"]) == 2

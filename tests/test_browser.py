@@ -4,7 +4,7 @@ widget and its set-up, and moves the widget's control.
 What only a browser can show, for each stored notebook (`make test`): JupyterLab starts and opens a copy of it (a
 temporary folder: JupyterLab autosaves, so the stored notebooks are never touched); its stored outputs, as a reader
 sees them without a kernel, show no error; then its outputs are cleared and only its cheapest widget cell runs, with
-the cells it needs (:func:`mi_lib.course.cell_slice`: the earlier cells binding the names it reads, transitively;
+the cells it needs (:func:`mi_lib.lessons.course.cell_slice`: the earlier cells binding the names it reads, transitively;
 cheapest by the stored cells' run times); the widget renders, its first control moves (a slider: ArrowRight on its
 handle, ArrowLeft at the maximum; a dropdown: the next option; toggle buttons: another button; a checkbox: a click)
 and the cell's output area, screenshotted with its controls masked, changes; no output shows an error and the page
@@ -33,7 +33,7 @@ from pathlib import Path
 
 import pytest
 
-from mi_lib.course import cell_seconds, cell_slice
+from mi_lib.lessons.course import cell_seconds, cell_slice
 
 CHROMIUM = shutil.which("chromium")
 try:

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from mi_lib import evaluate, predict
+from mi_lib.evaluate import protocols as evaluate, predict
 from mi_lib.checkpoint import (CheckpointError, build_model, export_checkpoint, load_model, save_checkpoint,
                                shipped_checkpoint)
-from mi_lib.config import resolve
+from mi_lib.config.loading import resolve
 
 TINY = {"model.width": 8, "data.height": 64, "data.width": 64, "data.num_scenes": 1, "data.frames_per_scene": 5,
         "data.val_scenes": 1}

@@ -2,10 +2,12 @@
 their traceback; a command's own exit codes pass through)."""
 import pytest
 
-from mi_lib import course, demo, own_room, predict, scale_report, upper_bound
+from mi_lib.lessons import course
+from mi_lib.experiments import demo, own_room, scale_report, upper_bound
+from mi_lib.evaluate import predict
 from mi_lib.checkpoint import CheckpointError, NonFiniteWeights
 from mi_lib.cli import EXIT_USER_ERROR, USER_ERRORS, user_errors
-from mi_lib.train_step import NonFiniteLoss
+from mi_lib.losses import NonFiniteLoss
 
 
 def _raising(exc):

@@ -1,7 +1,8 @@
 """Config dataclasses, presets, experiment files and overrides."""
 import pytest
 
-from mi_lib.config import PRESETS, Config, apply_overrides, config_from_dict, config_to_dict, list_config_files, resolve
+from mi_lib.config.schema import PRESETS, Config
+from mi_lib.config.loading import apply_overrides, config_from_dict, config_to_dict, list_config_files, resolve
 
 
 def test_paper_defaults():
@@ -69,7 +70,7 @@ def test_plain_monodepth2_row_drops_only_the_depth_consistency():
 
 
 def test_consistency_frame_is_checked():
-    from mi_lib.config import check_config
+    from mi_lib.config.checks import check_config
     assert resolve().train.consistency_frame == "source"  # SC-SfMLearner's form, the default
     check_config(resolve(overrides={"train.consistency_frame": "target"}))
     with pytest.raises(ValueError, match="train.consistency_frame = 'world': must be 'source' or 'target'"):

@@ -14,10 +14,14 @@ import yaml
 import mi_lib
 import mi_lib.config
 from mi_lib.checkpoint import build_model, load_checkpoint
-from mi_lib.config import (LEGACY_KEYS, SUBSECTIONS, Config, apply_overrides, config_from_dict, config_to_dict,
-                           get_key, list_config_files, load_config_file, resolve)
-from mi_lib.networks import CorrelationPoseEncoder, ResnetEncoder, ScaleCNN, ScaleNet, ScaleRegressor
-from mi_lib.residual_pose import ResidualPoseNet
+from mi_lib.config.schema import LEGACY_KEYS, Config
+from mi_lib.config.schema import SUBSECTIONS
+from mi_lib.config.loading import (apply_overrides, config_from_dict, config_to_dict, get_key, list_config_files,
+                                   load_config_file, resolve)
+from mi_lib.networks.pose_corr import CorrelationPoseEncoder
+from mi_lib.networks.resnet_encoder import ResnetEncoder
+from mi_lib.networks.scale_net import ScaleCNN, ScaleNet, ScaleRegressor
+from mi_lib.networks.residual_pose import ResidualPoseNet
 
 CKPTS = Path(mi_lib.__file__).parent / "checkpoints"
 SHIPPED = sorted(p.name for p in CKPTS.iterdir() if (p / "model.pt").is_file())
@@ -58,10 +62,10 @@ def test_the_constructors_and_dataclasses_replace_take_the_flat_names_too():
     m = resolve("full").model
     n = dataclasses.replace(m, rel_min=0.2, rel_normalize=True)  # as notebook 05's check does
     assert (n.rel_min, n.recipe.rel_normalize, m.recipe.rel_normalize) == (0.2, True, False)  # m unchanged
-    assert mi_lib.config.ModelConfig(init_depth=2.5).recipe.init_depth == 2.5
-    assert mi_lib.config.TrainConfig(warmup_steps=3) == apply_overrides(Config(), {"train.warmup_steps": 3}).train
+    assert mi_lib.config.schema.ModelConfig(init_depth=2.5).recipe.init_depth == 2.5
+    assert mi_lib.config.schema.TrainConfig(warmup_steps=3) == apply_overrides(Config(), {"train.warmup_steps": 3}).train
     with pytest.raises(TypeError):
-        mi_lib.config.DataConfig(init_depth=1.0)  # a model key is not a data key
+        mi_lib.config.schema.DataConfig(init_depth=1.0)  # a model key is not a data key
 
 
 def test_old_flat_files_and_new_nested_files_give_one_config(tmp_path):
@@ -175,7 +179,7 @@ def test_pose_zero_init_starts_the_initial_pose_at_the_identity():
 
 
 def test_pose_lr_mult_sets_the_pose_networks_learning_rate(tmp_path):
-    from mi_lib.train_run import model_and_optimizer
+    from mi_lib.train.run import model_and_optimizer
     cfg = resolve("full", overrides={"model.width": 8, "train.lr": 1e-3, "train.diagnostics.pose_lr_mult": 5})
     model, opt = model_and_optimizer(cfg, "cpu", from_checkpoint=False)
     depth_group, pose_group = opt.param_groups
@@ -184,8 +188,8 @@ def test_pose_lr_mult_sets_the_pose_networks_learning_rate(tmp_path):
 
 
 def test_oracle_pose_gives_the_gt_poses_to_the_model_and_leaves_the_pose_network_unused(monkeypatch):
-    from mi_lib.data.synthetic import SyntheticDataset
-    from mi_lib.train_step import oracle_poses, train_step
+    from mi_lib.data.synthetic.dataset import SyntheticDataset
+    from mi_lib.train.step import oracle_poses, train_step
     ds = SyntheticDataset("train", num_scenes=1, frames_per_scene=4, height=64, width=64, mode="handheld",
                           frame_ids=(0, -1, 1), num_scales=4, seed=1)
     batch = torch.utils.data.default_collate([{k: v for k, v in ds[i].items() if k != "scene"} for i in (0, 1)])

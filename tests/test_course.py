@@ -1,18 +1,18 @@
-"""The course's exercises and its student edition (mi_lib.course): every notebook has 3-5 graded exercises in
+"""The course's exercises and its student edition (mi_lib.lessons.course): every notebook has 3-5 graded exercises in
 nbgrader's format, the student edition removes every solution, output and widget state and keeps every graded cell,
 and every graded check fails in the student edition (so it checks something) while it passes in the stored, solved
 course (its stored output; `make test`'s nbval run re-executes it).
 
 Nothing here executes the course (issue 33): that a check fails without its solution is proved from the cells'
-syntax (:func:`mi_lib.course.check_failure_reasons`); `make test-all` also runs the student edition (marked
+syntax (:func:`mi_lib.lessons.course.check_failure_reasons`); `make test-all` also runs the student edition (marked
 `course_rerun`) and confirms it."""
 import json
 from pathlib import Path
 
 import pytest
 
-from mi_lib.course import (cell_slice, check_failure_reasons, exercises, graded_results, student_notebook,
-                           student_source, write_student_edition)
+from mi_lib.lessons.course import (cell_slice, check_failure_reasons, exercises, graded_results, student_notebook,
+                                   student_source, write_student_edition)
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))

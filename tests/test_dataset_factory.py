@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import torch
 
-from mi_lib.config import apply_overrides, resolve
+from mi_lib.config.loading import apply_overrides, resolve
 from mi_lib.data import loader
 from mi_lib.data.registry import get_protocol
-from mi_lib.data.synthetic import SyntheticDataset
+from mi_lib.data.synthetic.dataset import SyntheticDataset
 
 
 def former_synthetic_branch(cfg, split):

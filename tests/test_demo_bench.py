@@ -4,12 +4,12 @@ import json
 import pytest
 import torch
 
-from mi_lib import bench, demo
+from mi_lib.experiments import bench, demo
 from mi_lib.checkpoint import load_pretrained, shipped_checkpoint
-from mi_lib.config import resolve
+from mi_lib.config.loading import resolve
 from mi_lib.data.loader import make_dataset
-from mi_lib.demo import BudgetBar, run_demo
-from mi_lib.evaluate import evaluate_depth_model, protocol_for
+from mi_lib.experiments.demo import BudgetBar, run_demo
+from mi_lib.evaluate.protocols import evaluate_depth_model, protocol_for
 
 METRICS = {"abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"}
 
@@ -108,7 +108,7 @@ def test_bench_pieces_run():
 
 
 def test_ablation_cli_trains_rows_on_one_budget_and_prints_the_table(tmp_path, capsys):
-    from mi_lib import ablation
+    from mi_lib.experiments import ablation
     cfg = tmp_path / "small.yaml"
     cfg.write_text("base: demo_synthetic\n"
                    "data: {num_scenes: 1, frames_per_scene: 6, val_scenes: 1}\n"

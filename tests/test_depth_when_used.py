@@ -9,10 +9,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mi_lib import evaluate
-from mi_lib.config import apply_overrides, resolve
+from mi_lib.evaluate import protocols as evaluate
+from mi_lib.config.loading import apply_overrides, resolve
 from mi_lib.data.loader import make_dataset
-from mi_lib.train import main as train_main
+from mi_lib.train.loop import main as train_main
 
 from test_real_formats import make_tum
 

@@ -4,15 +4,16 @@ every batch key to the device, the resume's CPU-side checkpoint read, and the GP
 import pytest
 import torch
 
-from mi_lib import gpu_check
-from mi_lib import train as train_mod
-from mi_lib import train_run as run_mod  # the run's set-up: model build, checkpoint reads
-from mi_lib.bench import fake_batch
+from mi_lib.experiments import gpu_check
+from mi_lib.train import loop as train_mod
+from mi_lib.train import run as run_mod  # the run's set-up: model build, checkpoint reads
+from mi_lib.experiments.bench import fake_batch
 from mi_lib.checkpoint import build_model
-from mi_lib.config import resolve
+from mi_lib.config.loading import resolve
 from mi_lib.data.loader import EpochSampler, make_dataset, make_loader, to_device
 from mi_lib.geometry import warp
-from mi_lib.train import amp_context, amp_dtype, amp_scaler, pick_device, train
+from mi_lib.train.device import amp_context, amp_dtype, amp_scaler, pick_device
+from mi_lib.train.loop import train
 
 TINY = {"data.height": 64, "data.width": 64, "data.num_scenes": 1, "data.frames_per_scene": 6, "data.val_scenes": 1,
         "train.batch_size": 2, "train.log_every": 1, "train.ckpt_every": 1000, "model.width": 8,

@@ -1,14 +1,14 @@
-"""mi_lib.diagnose: each diagnostic on known answers, and the shipped models diagnosed as the issue measured them
+"""mi_lib.evaluate.diagnose: each diagnostic on known answers, and the shipped models diagnosed as the issue measured them
 (monodepth2 puts out one map for every image and loses to the layout prior; full reads its image)."""
 import math
 
 import pytest
 import torch
 
-from mi_lib import diagnose as D
+from mi_lib.evaluate import diagnose as D
 from mi_lib import geometry
 from mi_lib.checkpoint import load_pretrained
-from mi_lib.config import resolve
+from mi_lib.config.loading import resolve
 from mi_lib.data.loader import make_dataset
 
 
@@ -87,7 +87,7 @@ def test_cli_prints_the_report_and_writes_json(tmp_path, capsys):
 
 
 def test_the_ablation_table_carries_both_references_and_the_diagnostic_columns():
-    from mi_lib.ablation import format_ablation
+    from mi_lib.experiments.ablation import format_ablation
     err = {"abs_rel": 0.2, "sq_rel": 0.2, "rmse": 0.7, "a1": 0.7, "a2": 0.9, "a3": 0.97}
     rows = {"monodepth2": {**err, "input_dependence": 0.002, "rot_err_deg": 1.5, "identity_rot_deg": 1.0},
             "layout_prior": err, "constant_depth": err}
@@ -100,7 +100,7 @@ def test_the_ablation_table_carries_both_references_and_the_diagnostic_columns()
 
 def test_a_split_without_source_frames_gets_the_depth_diagnostics_only():
     """NYUv2's labelled test images have no neighbours and no poses: depth, dependence and sigmoid, no pose."""
-    from mi_lib.upper_bound import layout_prior
+    from mi_lib.experiments.upper_bound import layout_prior
     cfg = resolve("full,tiny", "demo_synthetic", ["data.val_scenes=1", "data.val_frames_per_scene=6"])
     test = make_dataset(cfg, "test")
 

@@ -9,7 +9,7 @@ import torch  # noqa: E402
 
 from mi_lib import geometry  # noqa: E402
 from mi_lib.data import stats  # noqa: E402
-from mi_lib.data.synthetic import MODES  # noqa: E402
+from mi_lib.data.synthetic.trajectory import MODES  # noqa: E402
 from mi_lib.lessons import n01_indoor as n01  # noqa: E402
 from mi_lib.lessons.widgets import figure_widget  # noqa: E402
 

@@ -7,7 +7,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 import torch  # noqa: E402
 
-from mi_lib.config import resolve  # noqa: E402
+from mi_lib.config.loading import resolve  # noqa: E402
 from mi_lib.geometry import disp_to_depth  # noqa: E402
 from mi_lib.lessons import common  # noqa: E402
 from mi_lib.lessons import n04_baseline as L  # noqa: E402

@@ -1,6 +1,6 @@
 """Notebook 06 lesson code (mi_lib.lessons.n06_residual_pose): the pairs, the known pose error and the pose errors,
 the figure, the tables and the stage-1 log summary. The stage loop, the composition and the residual PoseNet's forward
-are written in the notebook's cells and asserted equal to mi_lib.residual_pose there (tests/test_residual_pose.py
+are written in the notebook's cells and asserted equal to mi_lib.networks.residual_pose there (tests/test_residual_pose.py
 tests the library)."""
 import matplotlib
 
@@ -140,7 +140,7 @@ def test_automask_summary():
 
 def test_automask_summary_of_a_log_file(tmp_path):
     """Reads through notebook 08's train_log_series, which notebook 06 uses for the shipped stage-1 logs."""
-    from mi_lib.lessons.n08_evaluation import train_log_series
+    from mi_lib.train.log import train_log_series
     path = tmp_path / "log_stage1.csv"
     rows = ["step,split,automask_frac,val_abs_rel"]
     rows += [f"{25 * i},train,{0.5 if i <= 12 else 0.05}," for i in range(1, 21)]

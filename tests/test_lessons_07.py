@@ -9,10 +9,10 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from mi_lib.config import resolve  # noqa: E402
+from mi_lib.config.loading import resolve  # noqa: E402
 from mi_lib.lessons import n07_training as L  # noqa: E402
 from mi_lib.lessons.widgets import figure_widget  # noqa: E402
-from mi_lib.schedule import lr_at  # noqa: E402
+from mi_lib.train.schedule import lr_at  # noqa: E402
 
 
 def _drawn(fig):

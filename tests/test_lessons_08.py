@@ -11,9 +11,9 @@ import torch  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from mi_lib.checkpoint import build_model  # noqa: E402
-from mi_lib.config import resolve  # noqa: E402
-from mi_lib.data.synthetic import SyntheticDataset  # noqa: E402
-from mi_lib.evaluate import Protocol, evaluate_poses, protocol_for  # noqa: E402
+from mi_lib.config.loading import resolve  # noqa: E402
+from mi_lib.data.synthetic.dataset import SyntheticDataset  # noqa: E402
+from mi_lib.evaluate.protocols import Protocol, evaluate_poses, protocol_for  # noqa: E402
 from mi_lib.lessons import n08_evaluation as L  # noqa: E402
 from mi_lib.lessons.widgets import figure_widget  # noqa: E402
 
@@ -87,7 +87,7 @@ def test_pose_sequences_and_trajectories(models):
     assert gt.shape == pred.shape == (3, 4, 4) and np.allclose(gt[0], np.eye(4))
     res = evaluate_poses(models["full"], seqs)  # the lesson chains the poses as evaluate_poses does
     g, p = gt[:, :3, 3], pred[:, :3, 3]
-    from mi_lib.metrics import compute_ate
+    from mi_lib.evaluate.metrics import compute_ate
     assert compute_ate(g, p) == pytest.approx(res["ate"], rel=1e-6, abs=1e-9)
     fig = L.draw_trajectories(seqs[0], {"full": pred})  # one sequence: its trajectory
     legend = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
@@ -121,7 +121,7 @@ def test_pose_sequences_use_the_configs_trajectory_parameters():
 
 
 def _write_log(path, rows):
-    from mi_lib.training_log import MetricsLog
+    from mi_lib.train.log import MetricsLog
     log = MetricsLog(path)
     for r in rows:
         log.write(**r)

@@ -14,7 +14,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from mi_lib.data.io import write_png  # noqa: E402
 from mi_lib.data.sequence import Sequence  # noqa: E402
-from mi_lib.data.synthetic import SyntheticDataset  # noqa: E402
+from mi_lib.data.synthetic.dataset import SyntheticDataset  # noqa: E402
 from mi_lib.lessons import n09_real_data as L  # noqa: E402
 
 from mi_lib.data.samples import embedded_clip, shared_root  # noqa: E402

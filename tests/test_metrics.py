@@ -1,11 +1,11 @@
-"""Known-answer tests for mi_lib.metrics (depth errors, median scaling, ATE, RPE)."""
+"""Known-answer tests for mi_lib.evaluate.metrics (depth errors, median scaling, ATE, RPE)."""
 import math
 
 import numpy as np
 import pytest
 import torch
 
-from mi_lib import metrics
+from mi_lib.evaluate import metrics
 
 
 def _rot(axis, angle):

@@ -12,8 +12,8 @@ import pytest
 import torch
 
 from mi_lib.checkpoint import build_model
-from mi_lib.config import resolve
-from mi_lib.data.synthetic import SyntheticDataset
+from mi_lib.config.loading import resolve
+from mi_lib.data.synthetic.dataset import SyntheticDataset
 from mi_lib.geometry import warp
 from mi_lib.losses import photometric_error
 

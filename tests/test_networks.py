@@ -5,9 +5,13 @@ import pytest
 import torch
 import torchvision
 
-from mi_lib.networks import (DepthDecoder, DirectScaleHead, PoseDecoder, ProbabilisticScaleHead, ResnetEncoder,
-                             SafeBatchNorm2d, ScaleCNN, ScaleNet, ScaleRegressor, SelfAttention, build_scale_net,
-                             decoder_channels, imagenet_weights_location)
+from mi_lib.networks.depth_decoder import DepthDecoder, decoder_channels
+from mi_lib.networks.scale_heads import DirectScaleHead, ProbabilisticScaleHead
+from mi_lib.networks.pose_decoder import PoseDecoder
+from mi_lib.networks.resnet_encoder import ResnetEncoder, imagenet_weights_location
+from mi_lib.networks.layers import SafeBatchNorm2d
+from mi_lib.networks.scale_net import ScaleCNN, ScaleNet, ScaleRegressor, build_scale_net
+from mi_lib.networks.attention import SelfAttention
 
 
 def n_params(m):

@@ -16,12 +16,12 @@ import scipy.io
 import torch
 from test_real_formats import blob, centroid, write_labeled_mat
 
-from mi_lib import evaluate
-from mi_lib.config import resolve
+from mi_lib.evaluate import protocols as evaluate
+from mi_lib.config.loading import resolve
 from mi_lib.data import io, nyu
 from mi_lib.data.loader import make_dataset
 from mi_lib.data.registry import get_dataset, get_protocol
-from mi_lib.metrics import evaluate_depth
+from mi_lib.evaluate.metrics import evaluate_depth
 
 H, W = 480, 640
 X = np.array([0.3, -0.2, 2.0])  # a point in the RGB camera frame, metres

@@ -1,7 +1,7 @@
 """The classic overfit-one-batch check: the model, the loss and the optimiser step together can fit one fixed batch.
 
 With the GT relative poses (``model.oracle_pose``: only the depth has to be learned, so the check is about the depth
-network, Eq. 2-4 and the loss), 60 steps of :func:`mi_lib.train_step.train_step` on one batch of two synthetic
+network, Eq. 2-4 and the loss), 60 steps of :func:`mi_lib.train.step.train_step` on one batch of two synthetic
 frames lower the photometric loss (Eq. 1, 3; auto-masking off) below half its first value (measured: 0.099 ->
 0.031, x0.31). A broken gradient path (a detach, a wrong warp, a frozen decoder) leaves it near its start.
 """
@@ -11,9 +11,9 @@ import pytest
 import torch
 
 from mi_lib.checkpoint import build_model
-from mi_lib.config import resolve
-from mi_lib.data.synthetic import SyntheticDataset
-from mi_lib.train_step import train_step
+from mi_lib.config.loading import resolve
+from mi_lib.data.synthetic.dataset import SyntheticDataset
+from mi_lib.train.step import train_step
 
 STEPS, FACTOR = 60, 0.5
 

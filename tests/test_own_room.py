@@ -1,4 +1,4 @@
-"""``python -m mi_lib.own_room`` and its motion estimator (mi_lib.footage): rotation and rotation-compensated
+"""``python -m mi_lib.experiments.own_room`` and its motion estimator (mi_lib.data.footage): rotation and rotation-compensated
 parallax on synthetic frames with known motion (a hand-held path, a pure rotation, a sideways translation), the gap
 choice and its warning, end-to-end runs on a 7-Scenes-layout RGB-D sequence and on a video (a few training steps at
 64x96), exit code 3 for pure rotation, and one clear error (exit 2) per bad input."""
@@ -10,10 +10,13 @@ import cv2
 import numpy as np
 import pytest
 
-from mi_lib import footage as fm
+from mi_lib.data import footage as fm
 from mi_lib.data.stats import pair_pixel_motion
-from mi_lib.data.synthetic import default_intrinsics, make_scene, make_trajectory, render_frame, write_sequences
-from mi_lib.own_room import main
+from mi_lib.data.synthetic.render import default_intrinsics, render_frame
+from mi_lib.data.synthetic.scene import make_scene
+from mi_lib.data.synthetic.trajectory import make_trajectory
+from mi_lib.data.synthetic.writer import write_sequences
+from mi_lib.experiments.own_room import main
 
 H, W = 240, 320  # motion tests: frames at 320 px width (the working width), parallax reported at 128 px
 NET_W = 128
@@ -232,7 +235,7 @@ def test_the_gap_keeps_three_quarters_of_a_short_clip_as_training_targets():
     """A short clip's gap is capped by its frame budget (footage.MIN_TARGET_SHARE): on 16 frames the parallax
     target reached only at gap 4 (8 targets left) gives gap 2 and a too-few-frames warning naming what to film; a
     long clip gets the gap that reaches the target, with no warning."""
-    from mi_lib import footage as fm
+    from mi_lib.data import footage as fm
     rows = [{"gap": g, "parallax_px": p} for g, p in ((1, 0.6), (2, 1.2), (3, 1.7), (4, 2.3), (6, 3.4), (8, 4.4))]
     assert fm.frame_budget_gaps(16) == [1, 2] and fm.frame_budget_gaps(20) == [1, 2] and fm.frame_budget_gaps(5) == [1]
     short = fm.choose_gap(rows[:4], num_frames=16)

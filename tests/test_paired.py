@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from mi_lib.data.io import pose_matrix
+from mi_lib.data.quaternion import pose_matrix
 from mi_lib.data.paired import is_paired_dir, load_paired_sequence, read_depth_any
 from mi_lib.data.registry import get_dataset
 from mi_lib.data.rgbd import is_sequence_dir, load_sequence
@@ -117,12 +117,12 @@ def test_real_dining_sample_through_the_rgbd_loader():
 
 
 def test_own_room_scores_a_paired_folder_against_its_depth(tmp_path, capsys):
-    """``python -m mi_lib.own_room FOLDER`` on color/ + depth/ (PGM) + intrinsics.txt: trained and scored."""
+    """``python -m mi_lib.experiments.own_room FOLDER`` on color/ + depth/ (PGM) + intrinsics.txt: trained and scored."""
     import json
     import shutil
 
-    from mi_lib.data.synthetic import write_sequences
-    from mi_lib.own_room import main
+    from mi_lib.data.synthetic.writer import write_sequences
+    from mi_lib.experiments.own_room import main
     seq = write_sequences(tmp_path / "data", 1, 7, 96, 128, stride=1, trans_per_frame=0.03, rot_per_frame=0.5,
                           progress=False)[0]
     seq, room = Path(seq), tmp_path / "room"
@@ -142,4 +142,4 @@ def test_own_room_scores_a_paired_folder_against_its_depth(tmp_path, capsys):
     model, cfg = load_model(ship / "model.pt")
     assert list(cfg.model.frame_ids) == r["training"]["frame_ids"] and (cfg.data.height, cfg.data.width) == (64, 96)
     assert json.loads((ship / "report.json").read_text()) == r and (ship / "log.csv").is_file()
-    assert f"python -m mi_lib.own_room {room} --out" in (ship / "command.txt").read_text()
+    assert f"python -m mi_lib.experiments.own_room {room} --out" in (ship / "command.txt").read_text()

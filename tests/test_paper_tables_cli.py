@@ -1,6 +1,6 @@
 """Every results table from the CLI (issue: Tables 5 and 7 could not be produced): ``mi_lib.evaluate`` prints the
 7-Scenes depth per scene beside Table 5 and the EuRoC odometry per sequence beside Table 7, on files written here
-in each dataset's official layout; ``mi_lib.ablation --table 1`` runs the scale-network rows."""
+in each dataset's official layout; ``mi_lib.experiments.ablation --table 1`` runs the scale-network rows."""
 from __future__ import annotations
 
 import json
@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 import torch
 
-from mi_lib import ablation, evaluate
+from mi_lib.experiments import ablation
+from mi_lib.evaluate import protocols as evaluate
 from mi_lib.checkpoint import build_model
 from mi_lib.data.registry import PAPER_TABLES
 

@@ -1,4 +1,4 @@
-"""The room's point cloud (:mod:`mi_lib.pointcloud`): keyframes, the fusion of predicted depth with the chained
+"""The room's point cloud (:mod:`mi_lib.evaluate.pointcloud`): keyframes, the fusion of predicted depth with the chained
 predicted poses (known answer: a stub model with a flat wall and a sideways camera), and the PLY round trip."""
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from mi_lib.geometry import invert_pose
-from mi_lib.pointcloud import fuse_keyframes, keyframes, read_ply, write_ply
+from mi_lib.evaluate.pointcloud import fuse_keyframes, keyframes, read_ply, write_ply
 
 H, W = 8, 10
 K = np.array([[10.0, 0, 4.5], [0, 10.0, 3.5], [0, 0, 1]])

@@ -2,10 +2,11 @@
 import pytest
 import torch
 
-from mi_lib.config import resolve
+from mi_lib.config.loading import resolve
 from mi_lib.model import MonoIndoor
-from mi_lib.networks import CorrelationPoseEncoder, PoseDecoder, local_correlation
-from mi_lib.residual_pose import ResidualPoseNet
+from mi_lib.networks.pose_corr import CorrelationPoseEncoder, local_correlation
+from mi_lib.networks.pose_decoder import PoseDecoder
+from mi_lib.networks.residual_pose import ResidualPoseNet
 
 
 def test_local_correlation_finds_a_known_shift():

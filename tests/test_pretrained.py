@@ -9,11 +9,11 @@ import torch
 import torchvision
 
 from mi_lib.checkpoint import build_model
-from mi_lib.config import list_config_files, resolve
+from mi_lib.config.loading import list_config_files, resolve
 from mi_lib.model import MonoIndoor
-from mi_lib.networks import (ImageNetWeightsUnavailable, ResnetEncoder, ScaleCNN, ScaleNet,
-                             imagenet_weights_location)
-from mi_lib.train import main as train_main
+from mi_lib.networks.resnet_encoder import ImageNetWeightsUnavailable, ResnetEncoder, imagenet_weights_location
+from mi_lib.networks.scale_net import ScaleCNN, ScaleNet
+from mi_lib.train.loop import main as train_main
 
 URL = "https://download.pytorch.org/models/resnet18-f37072fd.pth"
 CPU_RECIPES = {"demo_synthetic", "real_clip"}

@@ -63,15 +63,15 @@ def test_readme_names_the_commands_and_ci_runs_make_test():
     assert "make test" in (ROOT / ".ci" / "run").read_text()
 
 
-def test_mi_lib_train_is_always_the_module():
-    """A sharp edge removed: ``mi_lib.train`` was a function until the ``mi_lib.train`` submodule got imported."""
-    import importlib
-    import types
-
-    import mi_lib
-    assert isinstance(importlib.import_module("mi_lib.train"), types.ModuleType)
-    assert isinstance(mi_lib.train, types.ModuleType) and callable(mi_lib.train.train)
-    assert "train" not in mi_lib.__all__
+def test_package_inits_hold_only_their_docstring():
+    """No re-exports and no lazy alias tables: every name is imported from the module that defines it, so a moved
+    name breaks its callers at once instead of living on under an old path."""
+    import ast
+    for init in sorted((ROOT / "mi_lib").rglob("__init__.py")):
+        body = ast.parse(init.read_text()).body
+        assert isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant), init
+        rest = [n for n in body[1:] if not (isinstance(n, ast.Assign) and [t.id for t in n.targets] == ["__version__"])]
+        assert rest == [], f"{init.relative_to(ROOT)}: holds more than a docstring"
 
 
 def test_licence_and_attributions_are_present():

@@ -28,7 +28,7 @@ def random_trajectory(n=40, seed=0):
 def test_ate_rpe_match_evo():
     evo_traj = pytest.importorskip("evo.core.trajectory", reason="evo not installed (dev extra): cannot cross-check")
     from evo.core import metrics as em
-    from mi_lib import metrics as mm
+    from mi_lib.evaluate import metrics as mm
     gt = random_trajectory()
     noise = random_trajectory(seed=1)
     est = gt @ np.linalg.inv(noise[0]) @ noise  # gt perturbed by a random walk

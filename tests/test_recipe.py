@@ -6,12 +6,12 @@ from torch.utils.data import default_collate
 
 from mi_lib import losses
 from mi_lib.checkpoint import build_model
-from mi_lib.config import resolve
+from mi_lib.config.loading import resolve
 from mi_lib.data.loader import make_dataset
-from mi_lib.data.synthetic import SyntheticDataset
+from mi_lib.data.synthetic.dataset import SyntheticDataset
 from mi_lib.geometry import disp_to_depth, warp
 from mi_lib.model import MonoIndoor
-from mi_lib.validate import validate
+from mi_lib.evaluate.protocols import validate
 
 
 @pytest.fixture(scope="module")

@@ -6,12 +6,12 @@ import torch
 
 from mi_lib import geometry as g
 from mi_lib.losses import photometric_error
-from mi_lib.residual_pose import ResidualPoseNet, compose_residual
+from mi_lib.networks.residual_pose import ResidualPoseNet, compose_residual
 
 
 @pytest.fixture(scope="module")
 def pair():
-    from mi_lib.data.synthetic import SyntheticDataset
+    from mi_lib.data.synthetic.dataset import SyntheticDataset
     ds = SyntheticDataset(split="test", num_scenes=1, frames_per_scene=6, height=64, width=96, mode="handheld")
     s = ds[2]
     b = {k: v[None] for k, v in s.items() if isinstance(v, torch.Tensor)}

@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 import torch
 
-from mi_lib import evaluate, predict
+from mi_lib.evaluate import protocols as evaluate, predict
 from mi_lib.data.folder import FolderDataset, list_images
 from mi_lib.data.rgbd import RGBDDataset, find_sequence_dirs, load_sequence
 from mi_lib.data.registry import DATASETS, get_dataset, get_protocol
 from mi_lib.data.samples import real_sample
-from mi_lib.train import main as train_main
+from mi_lib.train.loop import main as train_main
 
 H, W = 64, 80  # stored frames; the network sees 64x96 (K scaled x1.2 in x)
 K_TRUE = np.array([[60.0, 0.0, 39.5], [0.0, 60.0, 31.5], [0.0, 0.0, 1.0]])

@@ -4,9 +4,10 @@ import cv2
 import numpy as np
 import pytest
 
-from mi_lib import demo, predict
-from mi_lib.config import list_config_files, resolve
-from mi_lib.train import main as train_main, train
+from mi_lib.experiments import demo
+from mi_lib.evaluate import predict
+from mi_lib.config.loading import list_config_files, resolve
+from mi_lib.train.loop import main as train_main, train
 
 TINY = {"data.height": 64, "data.width": 64, "data.num_scenes": 2, "data.frames_per_scene": 6, "data.val_scenes": 1,
         "train.batch_size": 2, "train.log_every": 1, "train.ckpt_every": 1000, "model.width": 8, "train.threads": 1,
@@ -120,7 +121,7 @@ def test_train_cli_bad_value_is_one_line_and_exit_2(tmp_path, capsys, setting):
 
 @pytest.mark.parametrize("name", list_config_files())
 def test_shipped_configs_pass_the_check(name):
-    from mi_lib.config import check_config
+    from mi_lib.config.checks import check_config
     cfg = resolve(None, name)
     assert check_config(cfg) is cfg
 
@@ -183,7 +184,7 @@ def test_train_takes_over_a_stale_lock_and_removes_its_own(tmp_path, capsys):
 def test_no_lock_remains_after_a_run_or_an_error(tmp_path, monkeypatch):
     train(_run_cfg(tmp_path), progress=False)
     assert not (tmp_path / "run" / ".lock").exists()
-    import mi_lib.train_run as TR
+    import mi_lib.train.run as TR
 
     def boom(*a, **k):
         raise ValueError("test: data build failed")
@@ -194,7 +195,7 @@ def test_no_lock_remains_after_a_run_or_an_error(tmp_path, monkeypatch):
 
 
 def test_no_resume_starts_a_new_log(tmp_path):
-    from mi_lib.training_log import read_log
+    from mi_lib.train.log import read_log
     train(_run_cfg(tmp_path, **{"train.max_steps": 3}), progress=False)
     train(_run_cfg(tmp_path, **{"train.max_steps": 2}), resume=False, progress=False)
     assert [r["step"] for r in read_log(tmp_path / "run" / "log.csv")] == [1, 2]
@@ -203,7 +204,7 @@ def test_no_resume_starts_a_new_log(tmp_path):
 def test_resume_from_an_older_checkpoint_logs_each_step_once(tmp_path):
     """SIGKILL after step 4 was logged but before last.pt was saved: the resume replays 3 and 4, logged once."""
     import shutil
-    from mi_lib.training_log import read_log
+    from mi_lib.train.log import read_log
     run = tmp_path / "run"
     train(_run_cfg(tmp_path, **{"train.max_steps": 2}), progress=False)
     shutil.copy(run / "last.pt", tmp_path / "step2.pt")
@@ -214,7 +215,7 @@ def test_resume_from_an_older_checkpoint_logs_each_step_once(tmp_path):
 
 
 def test_first_logged_row_after_a_resume_averages_only_the_steps_run(tmp_path):
-    from mi_lib.training_log import read_log
+    from mi_lib.train.log import read_log
     train(_run_cfg(tmp_path, "a", **{"train.max_steps": 4}), progress=False)  # log_every=1: each step's loss
     one = {r["step"]: r["loss"] for r in read_log(tmp_path / "a" / "log.csv")}
     train(_run_cfg(tmp_path, "b", **{"train.max_steps": 3, "train.log_every": 2}), progress=False)

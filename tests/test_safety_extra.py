@@ -18,11 +18,12 @@ import pytest
 import torch
 
 from mi_lib.checkpoint import CheckpointError, load_checkpoint
-from mi_lib.config import check_config, resolve
+from mi_lib.config.checks import check_config
+from mi_lib.config.loading import resolve
 from mi_lib.data.folder import FolderDataset
 from mi_lib.data.rgbd import RGBDDataset
 from mi_lib.data.sevenscenes import SYNTHETIC_INCOMPLETE
-from mi_lib.train import main as train_main
+from mi_lib.train.loop import main as train_main
 
 SCRIPTS = Path(__file__).resolve().parent.parent / "data_scripts"
 TINY = {"data.height": 64, "data.width": 64, "data.num_scenes": 2, "data.frames_per_scene": 6, "data.val_scenes": 1,
@@ -180,7 +181,7 @@ def test_a_partial_download_longer_than_the_file_is_not_kept_as_complete(dl, ser
 
 # ------------------------------------------------------------------------------------------------------ train: Ctrl-C
 def test_ctrl_c_while_the_dataset_is_built_is_one_line_exit_130_and_writes_nothing(tmp_path, monkeypatch, capsys):
-    import mi_lib.train_run as TR
+    import mi_lib.train.run as TR
 
     def interrupted(*a, **k):
         raise KeyboardInterrupt

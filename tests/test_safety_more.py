@@ -12,12 +12,15 @@ from pathlib import Path
 import pytest
 import torch
 
-from mi_lib import demo, evaluate, predict
+from mi_lib.experiments import demo
+from mi_lib.evaluate import protocols as evaluate, predict
 from mi_lib.checkpoint import build_model, load_checkpoint, save_checkpoint
-from mi_lib.config import check_config, resolve
+from mi_lib.config.checks import check_config
+from mi_lib.config.loading import resolve
 from mi_lib.data.sevenscenes import SevenScenesDataset
-from mi_lib.data.synthetic import SyntheticDataset, write_sequences
-from mi_lib.train import main as train_main, train
+from mi_lib.data.synthetic.dataset import SyntheticDataset
+from mi_lib.data.synthetic.writer import write_sequences
+from mi_lib.train.loop import main as train_main, train
 
 TINY = {"data.height": 64, "data.width": 64, "data.num_scenes": 2, "data.frames_per_scene": 6, "data.val_scenes": 1,
         "train.batch_size": 2, "train.log_every": 1, "train.ckpt_every": 1000, "model.width": 8, "train.threads": 1,
@@ -47,7 +50,7 @@ def _all_finite(state: dict) -> bool:
 @pytest.fixture
 def models(monkeypatch):
     """The models ``train`` builds, in order (so a callback can reach the one being trained)."""
-    import mi_lib.train_run as TR
+    import mi_lib.train.run as TR
     built, real = [], TR.build_model
     monkeypatch.setattr(TR, "build_model", lambda cfg, **kw: built.append(real(cfg, **kw)) or built[-1])
     return built

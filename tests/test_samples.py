@@ -99,7 +99,7 @@ def test_embedded_root_in_configs_and_errors():
     assert samples.resolve_root("data/nyu") == "data/nyu" and samples.resolve_root(None) is None
     with pytest.raises(ValueError, match="unknown embedded clip 'nope'"):
         samples.resolve_root("embedded:nope")
-    from mi_lib.config import resolve
+    from mi_lib.config.loading import resolve
     cfg = resolve(None, "real_clip")
     assert cfg.data.root == "embedded:tum_fr1_xyz"
     ds = get_dataset(cfg.data.name, cfg.data.root, "train", cfg.data.height, cfg.data.width, tuple(cfg.model.frame_ids))

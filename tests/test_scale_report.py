@@ -1,4 +1,4 @@
-"""Depth-factorization diagnostics (mi_lib.scale_report) and the switches that keep the scale network learnable
+"""Depth-factorization diagnostics (mi_lib.experiments.scale_report) and the switches that keep the scale network learnable
 (``model.scale_fc_act``, ``model.rel_normalize``, the heads' ``init_scale``), against known answers."""
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import torch
 
-from mi_lib.config import resolve
+from mi_lib.config.loading import resolve
 from mi_lib.model import MonoIndoor
 from mi_lib.networks.scale_heads import DirectScaleHead, ProbabilisticScaleHead
-from mi_lib.scale_report import format_scale_report, head_health, scale_vs_room, spearman
+from mi_lib.experiments.scale_report import format_scale_report, head_health, scale_vs_room, spearman
 
 
 def _model(**over):

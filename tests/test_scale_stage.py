@@ -1,4 +1,4 @@
-"""The scale stage (mi_lib.scale_stage): only a fresh scale network trains, on the trained model's frozen depth
+"""The scale stage (mi_lib.experiments.scale_stage): only a fresh scale network trains, on the trained model's frozen depth
 shape, with the stage's switches; the CLI writes a loadable run whose config has no oracle pose."""
 import math
 
@@ -6,8 +6,8 @@ import pytest
 import torch
 
 from mi_lib.checkpoint import load_model, load_pretrained
-from mi_lib.scale_stage import STAGE_SWITCHES, main, scale_model, stage_config, train_scale
-from mi_lib.train import seed_everything
+from mi_lib.experiments.scale_stage import STAGE_SWITCHES, main, scale_model, stage_config, train_scale
+from mi_lib.train.run import seed_everything
 
 
 @pytest.fixture(scope="module")

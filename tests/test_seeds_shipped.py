@@ -10,16 +10,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from mi_lib.ablation import ABLATION_ROWS, shipped_name  # noqa: E402
-from mi_lib.ablation_stats import per_room, scoring_config  # noqa: E402
+from mi_lib.experiments.ablation import ABLATION_ROWS, shipped_name  # noqa: E402
+from mi_lib.experiments.statistics import per_room, scoring_config  # noqa: E402
 from mi_lib.checkpoint import load_pretrained  # noqa: E402
-from mi_lib.config import resolve  # noqa: E402
+from mi_lib.config.loading import resolve  # noqa: E402
 from mi_lib.data.loader import make_dataset  # noqa: E402
-from mi_lib.evaluate import evaluate_poses, synthetic_pose_sequences  # noqa: E402
+from mi_lib.evaluate.protocols import evaluate_poses, synthetic_pose_sequences  # noqa: E402
 from mi_lib.lessons import n08_seeds as LS  # noqa: E402
-from mi_lib.tolerances import (DEPTH_ACCURACY, DEPTH_ERROR, POSE_DEGREES, POSE_METRES,  # noqa: E402
-                              assert_close_to_stored)
-from mi_lib.training_log import read_log  # noqa: E402
+from mi_lib.evaluate.tolerances import DEPTH_ACCURACY, DEPTH_ERROR, POSE_DEGREES, POSE_METRES, assert_close_to_stored
+from mi_lib.train.log import read_log  # noqa: E402
 
 ROWS = [p for p, _, _ in ABLATION_ROWS]
 # world -> (the shipped rows' seed token, overrides of the recipe)
@@ -52,7 +51,7 @@ def test_each_shipped_seed_is_the_recipe_with_its_seed_through_both_stages(world
     _, over = WORLDS[world]
     folder = LS.seed_folder(world)
     cmd = (folder / "command.txt").read_text()
-    assert cmd.startswith("python -m mi_lib.ablation --seeds ") and f"--ship {folder.relative_to(folder.parents[3])}" in cmd
+    assert cmd.startswith("python -m mi_lib.experiments.ablation --seeds ") and f"--ship {folder.relative_to(folder.parents[3])}" in cmd
     for row in ROWS:
         run = folder / f"seed{seed}" / row
         recipe = resolve(f"{row},tiny", "demo_synthetic", [*over, f"train.seed={seed}"])
@@ -74,7 +73,7 @@ def test_the_shipped_seeds_scores_are_the_shipped_models(world):
     s = LS.load_seed_scores(world)
     model, cfg = load_pretrained(shipped_name(token, "full"))
     rooms, const = per_room(model, make_dataset(scoring_config(cfg, s["eval_rooms"], s["eval_frames"]), "test"))
-    # recomputed on this CPU, not bit-for-bit the file's: within the measured spread (mi_lib.tolerances)
+    # recomputed on this CPU, not bit-for-bit the file's: within the measured spread (mi_lib.evaluate.tolerances)
     for row, got, want in (("full", rooms, s["per_room"]["full"][0]),
                            ("constant_depth", const, s["per_room"]["constant_depth"][0])):
         assert_close_to_stored(got, want, DEPTH_ERROR, f"{world} {row}, per room", metrics=("abs_rel", "rmse"))

@@ -12,7 +12,8 @@ import torch
 from mi_lib.data import stats
 from mi_lib.data.sevenscenes import SEVEN_SCENES_K, SevenScenesDataset, find_sequences, load_sequence
 from mi_lib.data.samples import real_sample
-from mi_lib.data.synthetic import SyntheticDataset, write_sequences
+from mi_lib.data.synthetic.dataset import SyntheticDataset
+from mi_lib.data.synthetic.writer import write_sequences
 from mi_lib.geometry import warp
 
 REAL = real_sample("7scenes_redkitchen") or Path("/nonexistent")  # None when absent or hidden (MI_LIB_SHARED)

@@ -2,10 +2,10 @@
 import pytest
 import torch
 
-from mi_lib.ablation import ABLATION_ROWS
+from mi_lib.experiments.ablation import ABLATION_ROWS
 from mi_lib.checkpoint import load_pretrained, shipped_checkpoint
-from mi_lib.config import resolve
-from mi_lib.training_log import read_log
+from mi_lib.config.loading import resolve
+from mi_lib.train.log import read_log
 
 SPEARMAN_MIN = 0.7  # full_metric measured +0.82 on all 152 test images, +0.81 on every second one (README)
 
@@ -32,7 +32,7 @@ def test_shipped_checkpoint_matches_the_recipe(name):
 
 def test_full_metric_is_the_shipped_full_after_the_scale_stage():
     """mi_lib/checkpoints/full_metric: the shipped full's depth shape and pose network, unchanged, with a scale net
-    trained by the scale stage (mi_lib.scale_stage), its switches in the config and the command beside it."""
+    trained by the scale stage (mi_lib.experiments.scale_stage), its switches in the config and the command beside it."""
     folder = shipped_checkpoint("full_metric").parent
     for f in ("model.pt", "config.yaml", "log.csv", "command.txt"):
         assert (folder / f).is_file(), f
@@ -42,7 +42,7 @@ def test_full_metric_is_the_shipped_full_after_the_scale_stage():
         assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a), name
     assert mcfg.model.rel_normalize and mcfg.model.scale_head == "log" and mcfg.model.scale_fc_act == "leaky"
     assert mcfg.model.oracle_pose is False  # the GT poses were the stage's anchor, not part of the model
-    assert "mi_lib.scale_stage --shipped full" in (folder / "command.txt").read_text()
+    assert "mi_lib.experiments.scale_stage --shipped full" in (folder / "command.txt").read_text()
     assert all(b["step"] > a["step"] for a, b in zip(read_log(folder / "log.csv"), read_log(folder / "log.csv")[1:]))
 
 
@@ -50,9 +50,9 @@ def test_full_metric_S_follows_unseen_rooms_where_full_does_not():
     """The stored result of the scale stage, with margins (mi_lib/checkpoints/README.md, "Does S learn the room?"):
     on every second image of the test split (4 unseen rooms), S of full_metric ranks the images by their GT median
     depth and spans > 3x, and one dataset-level scale scores far better than full's; full's S is one constant."""
-    from mi_lib.config import unaugmented
+    from mi_lib.config.loading import unaugmented
     from mi_lib.data.loader import make_dataset
-    from mi_lib.scale_report import scale_vs_room
+    from mi_lib.experiments.scale_report import scale_vs_room
     (metric, mcfg), (full, _) = load_pretrained("full_metric"), load_pretrained("full")
     test = make_dataset(unaugmented(mcfg), "test")
     m, f = (scale_vs_room(x, test, 0.1, 20.0, every=2, progress=False) for x in (metric, full))

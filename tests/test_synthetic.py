@@ -9,8 +9,10 @@ import pytest
 import torch
 
 from mi_lib.data import stats
-from mi_lib.data.synthetic import (CAMERA_MARGIN, MODES, SyntheticDataset, bench_render, clearance, default_intrinsics,
-                                   make_scene, make_trajectory, render_frame, scene_seed)
+from mi_lib.data.synthetic.trajectory import CAMERA_MARGIN, MODES, clearance, make_trajectory
+from mi_lib.data.synthetic.dataset import SyntheticDataset
+from mi_lib.data.synthetic.render import bench_render, default_intrinsics, render_frame
+from mi_lib.data.synthetic.scene import make_scene, scene_seed
 from mi_lib.geometry import warp, warp_depth
 
 ROOT = Path(__file__).resolve().parents[1]

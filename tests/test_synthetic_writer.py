@@ -11,7 +11,8 @@ import pytest
 import torch
 
 from mi_lib.data.sevenscenes import SYNTHETIC_INCOMPLETE
-from mi_lib.data.synthetic import SyntheticDataset, write_sequences
+from mi_lib.data.synthetic.dataset import SyntheticDataset
+from mi_lib.data.synthetic.writer import write_sequences
 from mi_lib.data.synthetic import raycast, render
 from mi_lib.data.synthetic import writer
 
@@ -73,16 +74,16 @@ def test_a_png_write_failing_in_the_writer_thread_fails_the_write(tmp_path, monk
 
 
 def test_make_synthetic_imports_the_renderer_without_the_networks():
-    code = ("import runpy, sys; ns = runpy.run_path(sys.argv[1]); ns['_synthetic']().SyntheticDataset; "
+    code = ("import runpy, sys; ns = runpy.run_path(sys.argv[1]); ns['_synthetic'](); "
             "print(sorted(m for m in ('torchvision', 'mi_lib.model', 'mi_lib.networks') if m in sys.modules)); "
-            "import mi_lib; print(mi_lib.MonoIndoor.__name__)")
+            "import mi_lib.model; print(mi_lib.model.MonoIndoor.__name__)")
     out = subprocess.run([sys.executable, "-c", code, str(ROOT / "data_scripts" / "make_synthetic.py")], check=True,
                          capture_output=True, text=True, cwd=ROOT, env={**os.environ, "PYTHONPATH": ""}).stdout
-    # the renderer came without the networks (mi_lib's names are lazy), and the package's names still resolve
+    # the renderer came without the networks, and they import after it
     assert out.split() == ["[]", "MonoIndoor"]
 
 
 def test_the_make_synthetic_benchmark_runs_the_script_end_to_end():
-    from mi_lib.bench import time_make_synthetic
+    from mi_lib.experiments.bench import time_make_synthetic
     r = time_make_synthetic(scenes=1, frames=2, height=32, width=32)
     assert r["frames"] == 2 and r["wall_s"] > 0 and r["frames_per_s"] == 2 / r["wall_s"] and r["frames_per_cpu_s"] > 0

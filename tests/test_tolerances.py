@@ -1,4 +1,4 @@
-"""mi_lib.tolerances (issue 33): what a value recomputed now may differ from the stored one by, the check's messages,
+"""mi_lib.evaluate.tolerances (issue 33): what a value recomputed now may differ from the stored one by, the check's messages,
 and that each tolerance stays far below the smallest difference the course reads in the shipped scores."""
 import itertools
 import json
@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from mi_lib import tolerances as T
+from mi_lib.evaluate import tolerances as T
 from mi_lib.checkpoint import shipped_checkpoint
 from mi_lib.lessons import n08_seeds as LS
-from mi_lib.tolerances import assert_close_to_stored, max_abs_diff
+from mi_lib.evaluate.tolerances import assert_close_to_stored, max_abs_diff
 
 WORLDS = ("walkthrough", "handheld")
 

@@ -9,10 +9,11 @@ import torch
 import yaml
 
 from mi_lib.checkpoint import load_checkpoint, load_model
-from mi_lib.config import resolve
-from mi_lib.training_log import read_log
-from mi_lib.schedule import epoch_lr as _lr_at
-from mi_lib.train import main, train, warmup_factor
+from mi_lib.config.loading import resolve
+from mi_lib.train.log import read_log
+from mi_lib.train.schedule import epoch_lr as _lr_at
+from mi_lib.train.loop import main, train
+from mi_lib.train.schedule import warmup_factor
 
 TINY = {"data.height": 64, "data.width": 64, "data.num_scenes": 2, "data.frames_per_scene": 6, "data.val_scenes": 1,
         "train.batch_size": 2, "train.log_every": 1, "train.ckpt_every": 1000, "model.width": 8, "train.threads": 1,
@@ -119,8 +120,8 @@ def test_two_process_gloo_ddp_keeps_identical_weights(tmp_path):
     script = tmp_path / "ddp.py"
     script.write_text(f"""
 import os, torch, torch.distributed as dist
-from mi_lib.config import resolve
-from mi_lib.train import train
+from mi_lib.config.loading import resolve
+from mi_lib.train.loop import train
 cfg = resolve("full", overrides={{**{TINY!r}, "train.max_steps": 2, "train.out_dir": r"{tmp_path / 'ddp'}"}})
 out = train(cfg, progress=False)
 flat = torch.cat([p.detach().flatten() for p in out["model"].parameters()])

@@ -7,12 +7,14 @@ import pytest
 import torch
 
 import mi_lib.losses as L
-from mi_lib.bench import fake_batch
+from mi_lib.experiments.bench import fake_batch
 from mi_lib.checkpoint import build_model
-from mi_lib.config import resolve
-from mi_lib.training_log import read_log
-from mi_lib.schedule import StepSchedule, epoch_lr, lr_at
-from mi_lib.train import NonFiniteLoss, train, train_step
+from mi_lib.config.loading import resolve
+from mi_lib.train.log import read_log
+from mi_lib.train.schedule import StepSchedule, epoch_lr, lr_at
+from mi_lib.losses import NonFiniteLoss
+from mi_lib.train.loop import train
+from mi_lib.train.step import train_step
 
 CPU = torch.device("cpu")
 SMALL = {"model.width": 8, "data.height": 64, "data.width": 64}

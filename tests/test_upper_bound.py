@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from mi_lib.upper_bound import layout_prior, main, silog_loss
+from mi_lib.experiments.upper_bound import layout_prior, main, silog_loss
 
 
 def _gt():

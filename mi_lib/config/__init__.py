@@ -23,17 +23,3 @@ The package, one concept a module (every name is re-exported here: ``from mi_lib
 * :mod:`mi_lib.config.loading`: dicts and YAML files (``mi_lib/configs/*.yaml``), dotted-key overrides, ``resolve``;
 * :mod:`mi_lib.config.checks`: ``check_config``, the value checks run before anything is written.
 """
-from . import checks, schema
-from .checks import check_config
-from .loading import (apply_overrides, config_from_dict, config_to_dict, get_key, list_config_files, load_config_file,
-                      resolve, unaugmented)
-from .schema import (LEGACY_KEYS, PRESETS, Config, DataConfig, DataDiagnostics, ModelConfig, ModelDiagnostics,
-                     ModelRecipe, TrainConfig, TrainDiagnostics, TrainRecipe)
-
-#: module-level tables outside ``__all__``, reachable here as before the split (``tests/test_config_layout.py``)
-SECTIONS, SUBSECTIONS, CHECKS = schema.SECTIONS, schema.SUBSECTIONS, checks.CHECKS
-
-__all__ = ["ModelConfig", "ModelRecipe", "ModelDiagnostics", "TrainConfig", "TrainRecipe", "TrainDiagnostics",
-           "DataConfig", "DataDiagnostics", "Config", "PRESETS", "LEGACY_KEYS", "resolve", "apply_overrides",
-           "unaugmented", "load_config_file", "config_to_dict", "config_from_dict", "list_config_files", "check_config",
-           "get_key"]

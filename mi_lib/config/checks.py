@@ -5,8 +5,8 @@ is the table of the per-key range tests.
 """
 from __future__ import annotations
 
-from .loading import _keys, get_key
-from .schema import SECTIONS, Config
+from mi_lib.config.loading import _keys, get_key
+from mi_lib.config.schema import SECTIONS, Config
 
 
 def _positive(v) -> bool:

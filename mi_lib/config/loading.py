@@ -14,7 +14,7 @@ from pathlib import Path
 
 import yaml
 
-from .schema import LEGACY_KEYS, PRESETS, SECTIONS, SUBSECTIONS, Config
+from mi_lib.config.schema import LEGACY_KEYS, PRESETS, SECTIONS, SUBSECTIONS, Config
 
 
 def config_to_dict(cfg: Config) -> dict:

@@ -66,7 +66,7 @@ class ModelRecipe:
     v1_multiscale: bool = False     # Monodepth2's --v1_multiscale: the loss at scale s is computed at H/2^s x W/2^s
     rel_normalize: bool = False     # relative depth / its geometric mean per image, so S is the image's
                                     # geometric-mean depth and the decoder cannot absorb the scale (identifiable S)
-    scale_fc_act: str = "relu"      # relu (the paper) | leaky (no FC unit can die, mi_lib.scale_report)
+    scale_fc_act: str = "relu"      # relu (the paper) | leaky (no FC unit can die, mi_lib.experiments.scale_report)
 
 
 @dataclass

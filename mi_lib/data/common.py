@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 import torch
 
-from ..geometry import intrinsics_pyramid
+from mi_lib.geometry import intrinsics_pyramid
 
 __all__ = ["make_sample", "check_resolution", "jitter_params", "apply_jitter"]
 

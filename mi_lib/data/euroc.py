@@ -24,8 +24,9 @@ import cv2
 import numpy as np
 import yaml
 
-from .io import interpolate_poses, read_depth_png, read_rgb, require_dir, require_file
-from .sequence import Sequence, SequenceDataset
+from mi_lib.data.quaternion import interpolate_poses
+from mi_lib.data.io import read_depth_png, read_rgb, require_dir, require_file
+from mi_lib.data.sequence import Sequence, SequenceDataset
 
 __all__ = ["SEQUENCES", "SPLITS", "read_sensor_yaml", "read_cam_csv", "read_groundtruth_csv", "rectification",
            "camera_poses", "render_depth", "read_ply_points", "resolve_sequence", "load_sequence", "EurocDataset"]

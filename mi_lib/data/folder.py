@@ -19,9 +19,9 @@ import re
 import cv2
 import numpy as np
 
-from .io import check_intrinsics, parse_intrinsics, read_rgb, require_file
-from .image_files import check_frames
-from .sequence import Sequence, SequenceDataset
+from mi_lib.data.io import check_intrinsics, parse_intrinsics, read_rgb, require_file
+from mi_lib.data.image_files import check_frames
+from mi_lib.data.sequence import Sequence, SequenceDataset
 
 __all__ = ["IMAGE_EXTS", "VIDEO_EXTS", "DEPTH_SUFFIX", "split_depth_images", "list_images", "read_video",
            "FolderDataset"]

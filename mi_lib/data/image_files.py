@@ -2,7 +2,7 @@
 file holds its end (a copy or download cut short keeps a readable header but loses its end), and one size for every
 colour frame of a sequence; and, for the few frames of one's own footage, whether a JPEG decodes without damage
 (:func:`check_decodes`). Used by every folder reader (:mod:`mi_lib.data.rgbd`, which re-exports them,
-:mod:`~mi_lib.data.paired`, :mod:`~mi_lib.data.folder`, :mod:`~mi_lib.data.tum`) and by :mod:`mi_lib.own_room`.
+:mod:`~mi_lib.data.paired`, :mod:`~mi_lib.data.folder`, :mod:`~mi_lib.data.tum`) and by :mod:`mi_lib.experiments.own_room`.
 """
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import tempfile
 
 import cv2
 
-from .io import read_rgb
+from mi_lib.data.io import read_rgb
 
 __all__ = ["image_size", "image_complete", "check_frames", "jpeg_damage", "check_decodes"]
 

@@ -16,16 +16,17 @@ import os
 import re
 import shutil
 import tempfile
+from pathlib import Path
 
 import cv2
 import numpy as np
 
-from .quaternion import interpolate_poses, matrix_to_quat, pose_matrix, quat_to_matrix, slerp
+from mi_lib.data.quaternion import interpolate_poses, matrix_to_quat, pose_matrix, quat_to_matrix, slerp
 
 __all__ = ["read_rgb", "read_netpbm", "read_depth_png", "read_sun_depth", "read_matrix_txt", "parse_intrinsics",
            "check_intrinsics", "quat_to_matrix", "matrix_to_quat", "pose_matrix", "slerp", "interpolate_poses",
            "atomic_path", "write_png", "disk_full_named", "DISK_FULL_BYTES",
-           "write_text", "require_file", "require_dir"]
+           "write_text", "require_file", "require_dir", "check_writable"]
 
 
 def require_file(path, what: str = "file") -> str:
@@ -200,6 +201,19 @@ def check_intrinsics(K: np.ndarray, width: int, height: int, source: str = "intr
 
 # ------------------------------------------------------------------------------------------------ atomic writes
 DISK_FULL_BYTES = 1 << 20  # less free space than this after a failed write: the disk is full
+
+
+def check_writable(folder, what: str = "output folder") -> Path:
+    """Create ``folder`` (with its parents) and check that this process may write into it. ValueError in one line
+    naming it when not (a path below a file, no permission, a read-only file system). Returns it as a Path."""
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ValueError(f"cannot write to the {what} {folder}: {e.strerror or e}") from None
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise ValueError(f"cannot write to the {what} {folder}: permission denied or a read-only file system")
+    return folder
 
 
 def _disk_full(e: BaseException, folder) -> bool:

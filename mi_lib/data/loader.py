@@ -25,7 +25,7 @@ def make_dataset(cfg, split: str, depth: bool | None = None, protocol=None):
     (:func:`mi_lib.data.registry.get_protocol`) whose ``input_crop`` region the dataset must feed (NYUv2's test
     images); None keeps the dataset's default, which is the default protocol's.
     """
-    from .registry import get_dataset
+    from mi_lib.data.registry import get_dataset
     return get_dataset(cfg.data.name, root=cfg.data.root or None, split=split, height=cfg.data.height,
                        width=cfg.data.width, frame_ids=tuple(cfg.model.frame_ids),
                        **dataset_kwargs(cfg, split, depth, protocol))

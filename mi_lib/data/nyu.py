@@ -30,9 +30,9 @@ import re
 import cv2
 import numpy as np
 
-from .io import read_matrix_txt, read_netpbm, read_rgb, require_dir, require_file
-from .nyu_labeled import LabeledMat, read_split_indices
-from .sequence import Sequence, SequenceDataset
+from mi_lib.data.io import read_matrix_txt, read_netpbm, read_rgb, require_dir, require_file
+from mi_lib.data.nyu_labeled import LabeledMat, read_split_indices
+from mi_lib.data.sequence import Sequence, SequenceDataset
 
 __all__ = ["RGB_K", "RGB_DIST", "EDGE_CROP", "EDGE_REGION", "FULL_FRAME", "BIAN_CROP", "P2NET_CROP",
            "raw_depth_to_metres", "read_raw_depth", "parse_frame_name", "list_scene_frames", "undistort_rgb",

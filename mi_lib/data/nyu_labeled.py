@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .io import require_file
+from mi_lib.data.io import require_file
 
 __all__ = ["LabeledMat", "read_split_indices"]
 

@@ -26,10 +26,10 @@ import re
 
 import numpy as np
 
-from .image_files import check_frames, image_complete, image_size
-from .io import check_intrinsics, parse_intrinsics, read_depth_png, read_matrix_txt, require_dir
-from .paired import is_paired_dir, load_paired_sequence
-from .sequence import Sequence, SequenceDataset
+from mi_lib.data.image_files import check_frames, image_complete, image_size
+from mi_lib.data.io import check_intrinsics, parse_intrinsics, read_depth_png, read_matrix_txt, require_dir
+from mi_lib.data.paired import is_paired_dir, load_paired_sequence
+from mi_lib.data.sequence import Sequence, SequenceDataset
 
 __all__ = ["DEPTH_SCALE", "INVALID_DEPTH", "INTRINSICS_FILE", "is_sequence_dir", "list_frames",
            "find_sequence_dirs", "check_not_unfinished", "read_intrinsics_txt", "find_intrinsics", "image_size",
@@ -52,7 +52,7 @@ def check_not_partial(path) -> None:
 def check_not_unfinished(path) -> None:
     """ValueError when ``path`` or its parent holds the synthetic writer's marker of an unfinished write (the message
     of :func:`mi_lib.data.sevenscenes.check_not_incomplete`): its sequences may be partial or of two writes."""
-    from .sevenscenes import check_not_incomplete  # sevenscenes imports this module
+    from mi_lib.data.sevenscenes import check_not_incomplete  # sevenscenes imports this module
     path = os.path.abspath(os.fspath(path))
     check_not_incomplete(path)
     check_not_incomplete(os.path.dirname(path))

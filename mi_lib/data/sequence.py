@@ -17,8 +17,8 @@ from typing import Callable
 import numpy as np
 import torch
 
-from .common import check_resolution, make_sample
-from .io import read_rgb
+from mi_lib.data.common import check_resolution, make_sample
+from mi_lib.data.io import read_rgb
 
 __all__ = ["Sequence", "SequenceDataset"]
 

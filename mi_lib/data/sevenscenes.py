@@ -1,6 +1,6 @@
 """Reader for the Microsoft 7-Scenes layout (MonoIndoor Sec. 4.1, "7-Scenes": hand-held Kinect RGB-D sequences with
 KinectFusion poses), used for real 7-Scenes and for the synthetic sequences written by
-``mi_lib.data.synthetic.write_sequences``.
+``mi_lib.data.synthetic.writer.write_sequences``.
 
 Layout: a *scene root* (e.g. ``chess/``) holds ``seq-01/``, ``seq-02/``, ... and ``TrainSplit.txt`` /
 ``TestSplit.txt`` (lines ``sequence1``, ``sequence2`` -> ``seq-01``, ``seq-02``; the synthetic writer may add
@@ -26,10 +26,10 @@ import re
 
 import numpy as np
 
-from . import rgbd
-from .io import require_dir
-from .rgbd import INVALID_DEPTH, check_not_partial, is_sequence_dir, list_frames
-from .sequence import Sequence, SequenceDataset
+from mi_lib.data import rgbd
+from mi_lib.data.io import require_dir
+from mi_lib.data.rgbd import INVALID_DEPTH, check_not_partial, is_sequence_dir, list_frames
+from mi_lib.data.sequence import Sequence, SequenceDataset
 
 __all__ = ["SEVEN_SCENES_K", "SEVEN_SCENES_DEPTH_K", "DEPTH_SCALE", "INVALID_DEPTH", "list_frames", "split_sequences", "load_sequence",
            "find_sequences", "read_frame_list", "SevenScenesDataset", "SYNTHETIC_MANIFEST", "SYNTHETIC_INCOMPLETE",
@@ -40,7 +40,7 @@ SEVEN_SCENES_K = np.array([[525.0, 0.0, 320.0], [0.0, 525.0, 240.0], [0.0, 0.0, 
 SEVEN_SCENES_DEPTH_K = np.array([[585.0, 0.0, 320.0], [0.0, 585.0, 240.0], [0.0, 0.0, 1.0]])
 DEPTH_SCALE = rgbd.DEPTH_SCALE
 _SPLIT_FILES = {"train": "TrainSplit.txt", "val": "ValSplit.txt", "test": "TestSplit.txt"}
-SYNTHETIC_MANIFEST = "synthetic.json"  # written last by mi_lib.data.synthetic.write_sequences: the write is complete
+SYNTHETIC_MANIFEST = "synthetic.json"  # written last by mi_lib.data.synthetic.writer.write_sequences: the write is complete
 SYNTHETIC_INCOMPLETE = ".synthetic.incomplete.json"  # written first and removed last by it: a write in progress
 
 

@@ -17,10 +17,11 @@ import os
 import cv2
 import numpy as np
 
-from .io import (check_intrinsics, interpolate_poses, parse_intrinsics, read_depth_png, read_matrix_txt, require_dir,
-                 require_file)
-from .image_files import check_frames
-from .sequence import Sequence, SequenceDataset
+from mi_lib.data.io import (check_intrinsics, parse_intrinsics, read_depth_png, read_matrix_txt, require_dir,
+                            require_file)
+from mi_lib.data.quaternion import interpolate_poses
+from mi_lib.data.image_files import check_frames
+from mi_lib.data.sequence import Sequence, SequenceDataset
 
 __all__ = ["TUM_INTRINSICS", "TUM_DISTORTION", "undistort_maps", "DEPTH_SCALE", "read_file_list", "associate", "read_trajectory", "load_sequence",
            "TUMDataset"]

@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..data.synthetic import SyntheticDataset
-from ..viz import to_hwc
+from mi_lib.data.synthetic.dataset import SyntheticDataset
+from mi_lib.evaluate.figures import to_hwc
 
 __all__ = ["count_parameters", "image_array", "sample_pair", "load_rooms", "room_stats", "valid_depths",
            "ROOM_NAMES", "ROOM_COLORS"]
@@ -29,7 +29,7 @@ def count_parameters(module: torch.nn.Module) -> int:
 
 def image_array(x) -> np.ndarray:
     """(1, 3, H, W) or (3, H, W) image tensor -> (H, W, 3) float array clipped to [0, 1]; (1, 1, H, W) map (error,
-    depth, mask) -> (H, W) array, values unchanged (:func:`mi_lib.viz.to_hwc`)."""
+    depth, mask) -> (H, W) array, values unchanged (:func:`mi_lib.evaluate.figures.to_hwc`)."""
     a = to_hwc(x)
     return np.clip(a, 0, 1) if a.ndim == 3 else a
 

@@ -3,17 +3,18 @@ indoor challenges, (i) the depth range varies a lot across scenes and frames, (i
 
 Presentation code only: widget callbacks and figures. The notebook's cells compute the numbers (the teaser's warp and
 errors, the statistics of :mod:`mi_lib.data.stats`); the frames come from
-:class:`mi_lib.data.synthetic.SyntheticDataset`. Every ``draw_*`` returns a matplotlib Figure (nothing is shown); the
+:class:`mi_lib.data.synthetic.dataset.SyntheticDataset`. Every ``draw_*`` returns a matplotlib Figure (nothing is shown); the
 notebook makes the widgets with :func:`mi_lib.lessons.widgets.figure_widget`.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from ..data import stats
-from ..data.synthetic import MODES, SyntheticDataset
-from ..geometry import rotation_angle_deg
-from .common import image_array
+from mi_lib.data import stats
+from mi_lib.data.synthetic.trajectory import MODES
+from mi_lib.data.synthetic.dataset import SyntheticDataset
+from mi_lib.geometry import rotation_angle_deg
+from mi_lib.lessons.common import image_array
 
 __all__ = ["IndoorWorld", "draw_floor_plan", "plot_depth_ranges", "plot_rotation", "plot_motion",
            "draw_view_synthesis", "MODE_COLORS", "FIG_DPI"]

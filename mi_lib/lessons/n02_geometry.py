@@ -3,7 +3,7 @@ the synthetic world with their GT depth, under GT, perturbed, rotation-only and 
 depth and translation scaled together or alone (the per-pair scale ambiguity).
 
 Presentation code only. The geometry is :mod:`mi_lib.geometry` (``warp``, ``warp_depth``, ``pose_vec_to_mat``);
-frames and GT come from :class:`mi_lib.data.synthetic.SyntheticDataset`. Every ``draw_*`` returns a Figure.
+frames and GT come from :class:`mi_lib.data.synthetic.dataset.SyntheticDataset`. Every ``draw_*`` returns a Figure.
 
 Pair dict (from :meth:`WarpLab.pair`), batch of one: "target", "source" (1, 3, H, W) in [0, 1]; "depth", "depth_src"
 (1, 1, H, W) metres (invalid 0 clamped to 1 mm); "T" (1, 4, 4) GT T_src_tgt; "K", "inv_K" (1, 4, 4); "K3" (3, 3) numpy; "name" str.
@@ -13,10 +13,10 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from .. import geometry
-from ..data import stats
-from ..data.synthetic import SyntheticDataset
-from .common import image_array
+from mi_lib import geometry
+from mi_lib.data import stats
+from mi_lib.data.synthetic.dataset import SyntheticDataset
+from mi_lib.lessons.common import image_array
 
 __all__ = ["WarpLab", "delta_pose", "scale_translation", "masked_l1", "occlusion_mask", "draw_scale_ambiguity",
            "AXES"]

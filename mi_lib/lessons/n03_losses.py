@@ -15,8 +15,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .common import image_array
-from .n02_geometry import WarpLab, delta_pose
+from mi_lib.lessons.common import image_array
+from mi_lib.lessons.n02_geometry import WarpLab, delta_pose
 
 __all__ = ["LossLab", "PRED_KINDS", "AUTOMASK_EXAMPLES", "draw_error_maps",
            "draw_min_reprojection", "draw_automask", "draw_smoothness", "draw_consistency", "draw_total"]

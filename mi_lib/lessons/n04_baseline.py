@@ -17,9 +17,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..geometry import depth_to_disp, disp_to_depth
-from ..viz import colorize_depth
-from .common import ROOM_COLORS, valid_depths
+from mi_lib.geometry import depth_to_disp, disp_to_depth
+from mi_lib.evaluate.figures import colorize_depth
+from mi_lib.lessons.common import ROOM_COLORS, valid_depths
 
 __all__ = ["format_shapes", "sigma_of_depth", "wasted_fraction", "draw_disp_to_depth", "draw_room_histograms",
            "draw_multiscale", "shared_depth_range", "draw_prediction"]

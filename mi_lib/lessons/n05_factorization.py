@@ -17,10 +17,10 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..data.synthetic import SyntheticDataset
-from ..geometry import disp_to_depth
-from ..networks import DirectScaleHead, ProbabilisticScaleHead
-from .common import ROOM_COLORS
+from mi_lib.data.synthetic.dataset import SyntheticDataset
+from mi_lib.geometry import disp_to_depth
+from mi_lib.networks.scale_heads import DirectScaleHead, ProbabilisticScaleHead
+from mi_lib.lessons.common import ROOM_COLORS
 
 __all__ = ["draw_factorization", "draw_relative_depth", "format_rows", "attention_entropy", "draw_attention",
            "prob_head_demo", "draw_prob_head", "room_frames", "draw_scale_vs_depth", "draw_scene_scale"]

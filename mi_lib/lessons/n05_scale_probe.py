@@ -4,8 +4,8 @@
 From one pair of views, (S x D_rel, s x t) and (D, t) give the same warp: the photometric loss alone cannot tell the
 metres. The notebook's cells run a controlled probe in which they become observable: the **GT poses** (metric
 translation, ``model.diagnostics.oracle_pose``) replace the pose network, the depth network's shape (encoder +
-decoder) is the shipped ``full`` model's, frozen (:func:`mi_lib.scale_stage.scale_model`), and only a fresh scale network is trained
-(:func:`mi_lib.scale_stage.train_scale`) with the project's loss (Eq. 7, no consistency term), with the CPU recipe's
+decoder) is the shipped ``full`` model's, frozen (:func:`mi_lib.experiments.scale_stage.scale_model`), and only a fresh scale network is trained
+(:func:`mi_lib.experiments.scale_stage.train_scale`) with the project's loss (Eq. 7, no consistency term), with the CPU recipe's
 scale switches (``recipe.rel_normalize``: S is the image's geometric-mean depth; ``scale_head="log"``;
 ``recipe.scale_fc_act="leaky"``; no dropout). Then S must follow each room. This module holds its data and its figures:
 
@@ -25,10 +25,10 @@ __all__ = ["probe_config", "probe_datasets", "probe_set", "draw_scale_probe", "d
 
 
 def probe_config(rooms: int = 8, frames: int = 20, height: int = 64, width: int = 96, seed: int = 0):
-    """The demo recipe with the scale stage's switches (:data:`mi_lib.scale_stage.STAGE_SWITCHES`), ``rooms``
+    """The demo recipe with the scale stage's switches (:data:`mi_lib.experiments.scale_stage.STAGE_SWITCHES`), ``rooms``
     training rooms of ``frames`` frames."""
-    from ..config import resolve
-    from ..scale_stage import stage_config
+    from mi_lib.config.loading import resolve
+    from mi_lib.experiments.scale_stage import stage_config
     over = {"model.recipe.init_depth": 2.5, "data.height": height, "data.width": width}
     return stage_config(resolve(None, "demo_synthetic", [f"{k}={v}" for k, v in over.items()]), rooms, frames, seed)
 
@@ -38,9 +38,9 @@ def probe_datasets(cfg, test_rooms: int = 4) -> tuple:
     reads them, colour jitter and flips included; plain_train: the same rooms without augmentation, to read S on;
     test_set: the first ``test_rooms`` rooms of the synthetic test split, unseen, frame ids (0,), same size and
     trajectory as the training rooms). ``cfg`` is left unchanged."""
-    from ..config import unaugmented
-    from ..data.loader import make_dataset
-    from ..data.synthetic import SyntheticDataset
+    from mi_lib.config.loading import unaugmented
+    from mi_lib.data.loader import make_dataset
+    from mi_lib.data.synthetic.dataset import SyntheticDataset
     plain = unaugmented(cfg)
     d = cfg.data
     test_set = SyntheticDataset(split="test", num_scenes=test_rooms, frames_per_scene=d.frames_per_scene,
@@ -108,7 +108,7 @@ def draw_scale_probe(res: dict, shipped_S=None, shipped_gt=None, figsize=(12, 3.
 
 def draw_scale_vs_room(reports: dict, figsize=(11, 3.8)):
     """Left: predicted S against each test image's GT median depth, one colour per model (``reports``: {name:
-    :func:`mi_lib.scale_report.scale_vs_room` result}). Right: the per-image median-scaling ratios (GT median over
+    :func:`mi_lib.experiments.scale_report.scale_vs_room` result}). Right: the per-image median-scaling ratios (GT median over
     predicted median; one value for all images = a metric model), log scale."""
     import matplotlib.pyplot as plt
     fig, (ax, bx) = plt.subplots(1, 2, figsize=figsize)

@@ -1,11 +1,11 @@
-"""Notebook 06, residual pose estimation (MonoIndoor Sec. 3.3, Eq. 12-15; ``mi_lib.residual_pose``).
+"""Notebook 06, residual pose estimation (MonoIndoor Sec. 3.3, Eq. 12-15; ``mi_lib.networks.residual_pose``).
 
-Conventions (``mi_lib.residual_pose``): ``A_0 = T_src_tgt`` from the initial PoseNet, residual ``A_i = T_vi_tgt``,
+Conventions (``mi_lib.networks.residual_pose``): ``A_0 = T_src_tgt`` from the initial PoseNet, residual ``A_i = T_vi_tgt``,
 final ``T_src_tgt = A_0 @ A_1 @ ... @ A_k``; view ``V_1 = warp(I_src, D_t, A_0)``, ``V_{i+1} = warp(V_i, D_t, A_i)``.
 
 Data, metrics and figures only. The stage loop (views, composition, errors), the exact residuals of the worked
 example, the trained model's stages and their means over pairs, and ``ResidualPoseNet.forward`` with its detach are
-written in the notebook's cells (checked there against ``mi_lib.residual_pose``). Here:
+written in the notebook's cells (checked there against ``mi_lib.networks.residual_pose``). Here:
 
 * :func:`load_pairs`: (target, source) pairs of the synthetic world with GT depth, K and ``T_gt``.
 * :func:`spoil`: a known pose error ``E(s)`` (the worked example spoils ``A_0 = T_gt @ E``).
@@ -20,10 +20,10 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..data.synthetic import SyntheticDataset
-from ..geometry import axis_angle_to_matrix, invert_pose, make_T, rotation_angle_deg
-from ..losses import photometric_error
-from .common import sample_pair
+from mi_lib.data.synthetic.dataset import SyntheticDataset
+from mi_lib.geometry import axis_angle_to_matrix, invert_pose, make_T, rotation_angle_deg
+from mi_lib.losses import photometric_error
+from mi_lib.lessons.common import sample_pair
 
 __all__ = ["load_pairs", "spoil", "pose_errors", "draw_stage", "format_stats", "format_preset_stats",
            "automask_summary"]

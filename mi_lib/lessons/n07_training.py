@@ -1,12 +1,12 @@
 """Figures and widget callbacks of notebook 07 (training the full model; MonoIndoor Sec. 4 "Implementation Details").
 
 * :func:`lr_schedule`, :func:`draw_schedule` - the paper's learning-rate schedule (Adam, 1e-4, x0.1 after epoch 20;
-  per optimiser step it is :func:`mi_lib.schedule.lr_at`) and the Eq. 7 weights.
-* :class:`LiveLossCurve` - a ``callback(step, terms)`` for :func:`mi_lib.train.train` that redraws a loss-curve
+  per optimiser step it is :func:`mi_lib.train.schedule.lr_at`) and the Eq. 7 weights.
+* :class:`LiveLossCurve` - a ``callback(step, terms)`` for :func:`mi_lib.train.loop.train` that redraws a loss-curve
   figure in place (an IPython display handle, so it also works in a headless nbconvert run).
 * :func:`draw_loss_curves` - the same figure from a finished history.
 * :func:`log_terms`, :func:`log_series`, :func:`draw_log`, :func:`start_end` - a metrics CSV
-  (:func:`mi_lib.training_log.read_log` rows) plotted term by term, for the widget over the shipped ``full`` log (the
+  (:func:`mi_lib.train.log.read_log` rows) plotted term by term, for the widget over the shipped ``full`` log (the
   notebook makes it with :func:`mi_lib.lessons.widgets.figure_widget`).
 
 Every ``draw_*`` returns a matplotlib Figure created with pyplot and shows nothing.
@@ -30,8 +30,8 @@ _NOT_TERMS = ("step", "epoch", "split", "seconds")
 
 def lr_schedule(cfg, epochs: int | None = None) -> np.ndarray:
     """Learning rate of every epoch 0..epochs-1 under ``cfg.train`` (lr x lr_decay after each listed epoch; the
-    trainer's :func:`mi_lib.schedule.epoch_lr`, before any warm-up), (E,)."""
-    from ..schedule import epoch_lr
+    trainer's :func:`mi_lib.train.schedule.epoch_lr`, before any warm-up), (E,)."""
+    from mi_lib.train.schedule import epoch_lr
     n = cfg.train.epochs if epochs is None else int(epochs)
     if n <= 0:
         raise ValueError(f"epochs must be positive; got {n}")

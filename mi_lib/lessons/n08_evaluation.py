@@ -7,14 +7,14 @@
   test sample (the notebook's widgets: :func:`mi_lib.lessons.widgets.figure_widget`).
 * :func:`versus_constant` - an honest sentence comparing an AbsRel with the constant-depth reference's (the log-depth
   spread that tells a collapsed, constant map is computed in the notebook).
-* :func:`pose_sequences` (:func:`mi_lib.evaluate.synthetic_pose_sequences`), :func:`trajectories`,
+* :func:`pose_sequences` (:func:`mi_lib.evaluate.protocols.synthetic_pose_sequences`), :func:`trajectories`,
   :func:`draw_trajectories` - frame-to-frame odometry of short synthetic
-  test sequences (frame ids (0, 1)), chained as :func:`mi_lib.evaluate.evaluate_poses` chains them, Sim(3)-aligned
+  test sequences (frame ids (0, 1)), chained as :func:`mi_lib.evaluate.protocols.evaluate_poses` chains them, Sim(3)-aligned
   (the notebook runs the models; the figure draws their trajectories).
-* :func:`train_log_series` (from :mod:`mi_lib.training_log`), :func:`draw_log_series` - a training log's per-step
+* :func:`train_log_series` (from :mod:`mi_lib.train.log`), :func:`draw_log_series` - a training log's per-step
   curves (e.g. the auto-mask share of the shipped checkpoints' pose stage, ``log_stage1.csv``).
 * :func:`draw_intervals` - differences between ablation rows with their bootstrap intervals over test rooms
-  (:mod:`mi_lib.ablation_stats`).
+  (:mod:`mi_lib.experiments.statistics`).
 
 Figures are created with pyplot and returned; nothing is shown or saved here.
 """
@@ -24,12 +24,12 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ..metrics import (compute_ate, compute_depth_errors, evaluate_depth, median_scale,
-                       relative_poses_to_trajectory, umeyama_alignment)
-from ..evaluate import synthetic_pose_sequences as pose_sequences
-from ..training_log import train_log_series
-from ..viz import colorize_depth, to_hwc
-from .common import image_array, sample_pair
+from mi_lib.evaluate.metrics import (compute_ate, compute_depth_errors, evaluate_depth, median_scale,
+                                     relative_poses_to_trajectory, umeyama_alignment)
+from mi_lib.evaluate.protocols import synthetic_pose_sequences as pose_sequences
+from mi_lib.train.log import train_log_series
+from mi_lib.evaluate.figures import colorize_depth, to_hwc
+from mi_lib.lessons.common import image_array, sample_pair
 
 __all__ = ["median_scaling_example", "draw_median_scaling", "predict_scaled", "draw_comparison", "versus_constant",
            "pose_sequences", "trajectories", "draw_trajectories", "train_log_series", "draw_log_series",
@@ -41,7 +41,7 @@ def median_scaling_example(scale: float = 2.0, noise: float = 0.1, seed: int = 0
     """A hand-made GT (a wall sloping from 1 m to 4 m, (H, W)) and a prediction ``scale * gt * exp(noise * n)``.
 
     Returns {"gt", "pred" (H, W) arrays, "ratio" median(gt)/median(pred), "raw" errors of pred, "scaled" errors of
-    ratio * pred} (errors as :func:`mi_lib.metrics.compute_depth_errors`).
+    ratio * pred} (errors as :func:`mi_lib.evaluate.metrics.compute_depth_errors`).
     """
     if not scale > 0:
         raise ValueError(f"scale must be positive; got {scale}")
@@ -154,7 +154,7 @@ def draw_trajectories(seqs, preds: dict, figsize=None):
     ``seqs``: one sequence (a list of samples) or a list of them; the GT path is chained from their ``("T_gt", 1)``.
     ``preds``: {model name: one (N+1, 4, 4) predicted camera-to-world trajectory per sequence (:func:`trajectories`'s
     second output), or the trajectory itself for one sequence}. Each legend gives that sequence's ATE
-    (:func:`mi_lib.metrics.compute_ate`, as :func:`mi_lib.evaluate.evaluate_poses` computes it; its table prints the
+    (:func:`mi_lib.evaluate.metrics.compute_ate`, as :func:`mi_lib.evaluate.protocols.evaluate_poses` computes it; its table prints the
     mean over the sequences). A model keeps its colour in every panel (C1, C2, ... in the order of ``preds``).
     """
     import matplotlib.pyplot as plt
@@ -210,7 +210,7 @@ def draw_intervals(panels: dict, xlabel: str = "difference in AbsRel", figsize=(
     """One panel per entry: each comparison's AbsRel difference (dot; red where the whole interval is below 0) with
     its 95 % bootstrap interval over test rooms (bar); left of the dashed zero line = the first row is better.
 
-    panels: {title: {label: {"diff", "lo", "hi"}}} (:func:`mi_lib.ablation_stats.bootstrap_diff`).
+    panels: {title: {label: {"diff", "lo", "hi"}}} (:func:`mi_lib.experiments.statistics.bootstrap_diff`).
     """
     import matplotlib.pyplot as plt
     fig, axes = plt.subplots(1, len(panels), figsize=figsize, sharex=True, squeeze=False)

@@ -2,14 +2,14 @@
 seeds each), from the scores and logs shipped in ``mi_lib/checkpoints/seeds/<world>/``.
 
 * :func:`seed_folder`, :func:`load_seed_scores` - the shipped per-room scores of every seed
-  (``python -m mi_lib.ablation --seeds shipped,1,2 ... --ship mi_lib/checkpoints/seeds/walkthrough``; the hand-held
+  (``python -m mi_lib.experiments.ablation --seeds shipped,1,2 ... --ship mi_lib/checkpoints/seeds/walkthrough``; the hand-held
   world: ``--seeds shipped:handheld,1,2 --set data.mode=handheld ... --ship mi_lib/checkpoints/seeds/handheld``).
 * :func:`seed_stage1_logs` - every seed's pose-stage log (seed "shipped": beside the shipped checkpoint).
 * :func:`draw_seed_spread` - each row's AbsRel (and rotation error) per seed against the constant, and every seed's
   pose-stage auto-mask share.
 
 The statistics themselves (seed mean and spread, the paired bootstrap over rooms) are written in the notebook and
-checked against :mod:`mi_lib.ablation_stats`. Figures are created with pyplot and returned; nothing is shown.
+checked against :mod:`mi_lib.experiments.statistics`. Figures are created with pyplot and returned; nothing is shown.
 """
 from __future__ import annotations
 
@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..ablation import shipped_name
-from ..checkpoint import shipped_checkpoint
-from .n08_evaluation import train_log_series
+from mi_lib.experiments.ablation import shipped_name
+from mi_lib.checkpoint import shipped_checkpoint
+from mi_lib.train.log import train_log_series
 
 __all__ = ["seed_folder", "load_seed_scores", "seed_stage1_logs", "draw_seed_spread"]
 
@@ -30,7 +30,7 @@ def seed_folder(world: str = "walkthrough") -> Path:
     d = Path(__file__).resolve().parents[1] / "checkpoints" / "seeds" / world
     if not (d / "ablation_seeds.json").is_file():
         seeds = "shipped,1,2" if world == "walkthrough" else f"shipped:{world},1,2 --set data.mode={world}"
-        raise FileNotFoundError(f"no shipped seed scores in {d}: python -m mi_lib.ablation --seeds {seeds} "
+        raise FileNotFoundError(f"no shipped seed scores in {d}: python -m mi_lib.experiments.ablation --seeds {seeds} "
                                 f"--eval-rooms 32 --eval-frames 10 --ship {d}")
     return d
 
@@ -44,7 +44,7 @@ def load_seed_scores(world: str = "walkthrough") -> dict:
 def seed_stage1_logs(world: str, seeds, rows) -> dict:
     """{row: [pose-stage log series per seed]} (:func:`~mi_lib.lessons.n08_evaluation.train_log_series`, column
     ``automask_frac``). A seed token "shipped" / "shipped:<world>" reads the log beside that shipped checkpoint
-    (:func:`mi_lib.ablation.shipped_name`); an integer k reads ``seeds/<world>/seed<k>/<row>/log_stage1.csv``."""
+    (:func:`mi_lib.experiments.ablation.shipped_name`); an integer k reads ``seeds/<world>/seed<k>/<row>/log_stage1.csv``."""
     d = seed_folder(world)
     out = {}
     for row in rows:

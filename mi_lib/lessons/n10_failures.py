@@ -21,8 +21,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..config import resolve
-from ..model import gt_poses  # re-exported: notebook 10 calls L.gt_poses
+from mi_lib.config.loading import resolve
+from mi_lib.model import gt_poses  # re-exported: notebook 10 calls L.gt_poses
 
 __all__ = ["STORED", "SMALL_WORLD", "small_config", "batch_of", "gt_poses", "draw_free_depth", "basin_ratio",
            "draw_scale_curves", "draw_runs"]

@@ -13,7 +13,7 @@ from typing import Tuple
 import torch
 import torch.nn as nn
 
-from .layers import full_precision
+from mi_lib.networks.layers import full_precision
 
 
 class SelfAttention(nn.Module):

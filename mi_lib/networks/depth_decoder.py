@@ -8,7 +8,7 @@ from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 import torch
 import torch.nn as nn
 
-from .layers import Conv3x3, ConvBlock, upsample
+from mi_lib.networks.layers import Conv3x3, ConvBlock, upsample
 
 MONODEPTH2_DEC_CHANNELS = (16, 32, 64, 128, 256)
 

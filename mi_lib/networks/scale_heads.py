@@ -14,7 +14,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from .layers import full_precision
+from mi_lib.networks.layers import full_precision
 
 
 class ProbabilisticScaleHead(nn.Module):
@@ -97,7 +97,7 @@ class DirectScaleHead(nn.Module):
 class LogScaleHead(nn.Module):
     """Log-space regression ``S = exp(fc(x))`` (a CPU-recipe head, not in the paper). Every step of the optimiser
     changes S by a factor, whatever S is, and nothing saturates: the probabilistic head's softmax can become
-    one-hot, where it passes no gradient (:func:`mi_lib.scale_report.head_health`), and the direct head's step is
+    one-hot, where it passes no gradient (:func:`mi_lib.experiments.scale_report.head_health`), and the direct head's step is
     in metres whether the room is 1 m or 9 m deep. The bias starts at log(d_max / 2), the weights at
     N(0, 1e-3^2). ``forward(x (B, in_features))`` -> ``(S (B, 1) > 0, None)``.
     """

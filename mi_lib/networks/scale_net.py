@@ -27,10 +27,10 @@ import torch
 import torch.nn as nn
 from torchvision.models.resnet import BasicBlock
 
-from .attention import SelfAttention
-from .layers import SafeBatchNorm2d, conv_bn_relu
-from .resnet_encoder import ResnetEncoder
-from .scale_heads import build_head
+from mi_lib.networks.attention import SelfAttention
+from mi_lib.networks.layers import SafeBatchNorm2d, conv_bn_relu
+from mi_lib.networks.resnet_encoder import ResnetEncoder
+from mi_lib.networks.scale_heads import build_head
 
 
 #: activations of the FC stack (FC1, FC2): the paper's ReLU, or the CPU recipe's leaky ReLU (no dead units)
@@ -55,7 +55,7 @@ class ScaleTrunk(nn.Module):
         residual: ConvBlock1 / ConvBlock3 are residual ``BasicBlock``s (True) or plain Conv-BN-ReLU pairs (False).
         fc_act: activation of FC1 and FC2: ``"relu"`` (the paper) or ``"leaky"`` (LeakyReLU(0.1), a CPU-recipe
             switch: a ReLU unit that is off for every image passes no gradient, and the whole FC stack of the
-            first shipped ``full`` model died so; see :func:`mi_lib.scale_report.head_health`).
+            first shipped ``full`` model died so; see :func:`mi_lib.experiments.scale_report.head_health`).
 
     ``forward(x)``: feature tensor ``(B, in_channels, h, w)`` or a list of encoder features (the last is used).
     """
@@ -136,7 +136,7 @@ class ScaleRegressor(ScaleTrunk):
 
     @classmethod
     def from_config(cls, cfg, in_channels: int, pretrained: bool | None = None) -> "ScaleRegressor":
-        """The regressor of a :class:`mi_lib.config.ModelConfig` on ``in_channels`` shared econv5 features, its
+        """The regressor of a :class:`mi_lib.config.schema.ModelConfig` on ``in_channels`` shared econv5 features, its
         widths scaled by ``cfg.width / 64``. ``pretrained`` is unused (no encoder of its own)."""
         return cls(in_channels=in_channels, width_mult=cfg.width / 64, **_trunk_kwargs(cfg))
 
@@ -159,7 +159,7 @@ class _ImageScaleNet(nn.Module):
 
     @classmethod
     def from_config(cls, cfg, in_channels: int | None = None, pretrained: bool | None = None) -> "_ImageScaleNet":
-        """The network of a :class:`mi_lib.config.ModelConfig`: its own ResNet-18 (Table 1 rows I-II) of width
+        """The network of a :class:`mi_lib.config.schema.ModelConfig`: its own ResNet-18 (Table 1 rows I-II) of width
         ``cfg.width``, ImageNet-initialised when ``pretrained`` (``None``: ``cfg.pretrained``). ``in_channels`` is
         unused (it reads the image)."""
         imagenet = cfg.pretrained if pretrained is None else bool(pretrained)
@@ -188,13 +188,13 @@ SCALE_NETS = {"regressor": ScaleRegressor, "cnn": ScaleCNN, "resnet": ScaleNet}
 
 
 def _trunk_kwargs(cfg) -> dict:
-    """The trunk's keyword arguments from a :class:`mi_lib.config.ModelConfig` (its scale fields)."""
+    """The trunk's keyword arguments from a :class:`mi_lib.config.schema.ModelConfig` (its scale fields)."""
     return dict(attention=cfg.scale_attention, head=cfg.scale_head, num_bins=cfg.scale_bins, d_max=cfg.d_max,
                 dropout=cfg.scale_dropout, fc_act=cfg.recipe.scale_fc_act)
 
 
 def scale_net_from_config(cfg, in_channels: int, pretrained: bool | None = None) -> nn.Module:
-    """The scale network ``cfg.scale_net`` of a :class:`mi_lib.config.ModelConfig`: the regressor on
+    """The scale network ``cfg.scale_net`` of a :class:`mi_lib.config.schema.ModelConfig`: the regressor on
     ``in_channels`` econv5 features, or ScaleCNN / ScaleNet with their own ResNet-18 on the image, ImageNet-initialised
     when ``pretrained`` (``None``: ``cfg.pretrained``; Table 1 rows I-II: "pre-trained ResNet-18")."""
     if cfg.scale_net not in SCALE_NETS:

@@ -9,14 +9,3 @@ Main entry points:
     write_sequences(out_dir, num_scenes, frames, height, width, mode, seed, split) -> folders (7-Scenes layout)
     bench_render(height, width, n_frames) -> frames/s
 """
-from .scene import SPLITS, Scene, make_scene, scene_seed, size_schedule
-from .textures import KINDS as TEXTURE_KINDS, make_texture
-from .render import NYU_K, bench_render, default_intrinsics, render_frame, render_torch
-from .trajectory import CAMERA_MARGIN, MODE_DEFAULTS, MODES, Trajectory, clearance, make_trajectory
-from .dataset import DEFAULT_FRAMES, DEFAULT_NUM_SCENES, SyntheticDataset
-from .writer import SPLIT_FILES, write_sequences
-
-__all__ = ["SPLITS", "Scene", "make_scene", "scene_seed", "size_schedule", "TEXTURE_KINDS", "make_texture", "NYU_K",
-           "bench_render", "default_intrinsics", "render_frame", "render_torch", "CAMERA_MARGIN", "MODE_DEFAULTS",
-           "MODES", "Trajectory", "clearance", "make_trajectory", "DEFAULT_FRAMES", "DEFAULT_NUM_SCENES",
-           "SyntheticDataset", "SPLIT_FILES", "write_sequences"]

@@ -25,10 +25,10 @@ from collections import OrderedDict
 import numpy as np
 import torch
 
-from ..common import check_resolution, make_sample
-from .render import default_intrinsics, render_torch
-from .scene import SPLITS, Scene, make_scene, scene_seed, size_schedule
-from .trajectory import MODES, Trajectory, make_trajectory
+from mi_lib.data.common import check_resolution, make_sample
+from mi_lib.data.synthetic.render import default_intrinsics, render_torch
+from mi_lib.data.synthetic.scene import SPLITS, Scene, make_scene, scene_seed, size_schedule
+from mi_lib.data.synthetic.trajectory import MODES, Trajectory, make_trajectory
 
 __all__ = ["SyntheticDataset", "DEFAULT_NUM_SCENES", "DEFAULT_FRAMES"]
 

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .textures import TEXTURE_SIZE, make_texture
+from mi_lib.data.synthetic.textures import TEXTURE_SIZE, make_texture
 
 __all__ = ["Scene", "make_scene", "scene_seed", "size_schedule", "SPLITS", "SMALL_ROOM", "LARGE_ROOM"]
 

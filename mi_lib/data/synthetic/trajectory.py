@@ -38,8 +38,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...geometry import rotation_angle_deg
-from .scene import Scene
+from mi_lib.geometry import rotation_angle_deg
+from mi_lib.data.synthetic.scene import Scene
 
 __all__ = ["MODES", "MODE_DEFAULTS", "CAMERA_MARGIN", "Trajectory", "make_trajectory", "rotation_from_euler",
            "clearance"]

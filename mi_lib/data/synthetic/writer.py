@@ -30,13 +30,13 @@ from concurrent.futures import ThreadPoolExecutor
 import cv2
 import numpy as np
 
-from ..common import check_resolution
-from ..io import write_text
-from ..sevenscenes import SYNTHETIC_INCOMPLETE, SYNTHETIC_MANIFEST
-from .dataset import SyntheticDataset
-from .render import limit_cpu_threads
-from .scene import SPLITS
-from .trajectory import MODES
+from mi_lib.data.common import check_resolution
+from mi_lib.data.io import write_text
+from mi_lib.data.sevenscenes import SYNTHETIC_INCOMPLETE, SYNTHETIC_MANIFEST
+from mi_lib.data.synthetic.dataset import SyntheticDataset
+from mi_lib.data.synthetic.render import limit_cpu_threads
+from mi_lib.data.synthetic.scene import SPLITS
+from mi_lib.data.synthetic.trajectory import MODES
 
 __all__ = ["write_sequences", "SPLIT_FILES", "sequence_dir_name"]
 
@@ -122,7 +122,7 @@ def write_sequences(out_dir, num_scenes: int, frames: int, height: int, width: i
                           cache=False)
     owned, old_split = _owned(out_dir) if os.path.isdir(out_dir) else (set(), None)
     marker = os.path.join(out_dir, SYNTHETIC_INCOMPLETE)
-    write_text(marker, json.dumps({"generator": "mi_lib.data.synthetic.write_sequences", "split": old_split or split,
+    write_text(marker, json.dumps({"generator": "mi_lib.data.synthetic.writer.write_sequences", "split": old_split or split,
                                    "sequences": sorted(owned | set(names))}) + "\n")  # the reader refuses until done
     from tqdm.auto import tqdm
     bar = tqdm(total=num_scenes * frames, desc=f"synthetic {split} ({mode})", unit="frame", disable=not progress)
@@ -133,7 +133,7 @@ def write_sequences(out_dir, num_scenes: int, frames: int, height: int, width: i
         bar.close()
     _remove_stale(out_dir, owned, names, old_split, split)
     write_text(os.path.join(out_dir, SPLIT_FILES[split]), "".join(f"sequence{i + 1}\n" for i in range(num_scenes)))
-    meta = {"generator": "mi_lib.data.synthetic.write_sequences", "split": split, "mode": mode, "seed": int(seed),
+    meta = {"generator": "mi_lib.data.synthetic.writer.write_sequences", "split": split, "mode": mode, "seed": int(seed),
             "num_scenes": int(num_scenes), "frames": int(frames), "height": int(height), "width": int(width),
             "stride": ds.trajectory(0).stride, "trans_per_frame": ds.trajectory(0).trans_per_frame,
             "rot_per_frame": ds.trajectory(0).rot_per_frame, "exposure_std": exposure_std,

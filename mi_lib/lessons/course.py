@@ -16,7 +16,7 @@ uses: each marked region becomes ``# YOUR CODE HERE`` / ``raise NotImplementedEr
 markdown), indented as the region was, and every output is cleared.
 
 * :func:`student_source`, :func:`student_notebook` - the transformation.
-* :func:`exercises` - the exercise table of a notebook (the README's table; ``python -m mi_lib.course list``).
+* :func:`exercises` - the exercise table of a notebook (the README's table; ``python -m mi_lib.lessons.course list``).
 * :func:`write_student_edition` - ``make student``: every notebook into a folder outside git, written atomically.
 * :func:`graded_results` - run a notebook with errors allowed and say which graded cells failed (``make test-all``
   runs the student edition through it: every check fails there).
@@ -36,7 +36,7 @@ import json
 import sys
 from pathlib import Path
 
-from .cli import user_errors
+from mi_lib.cli import user_errors
 
 __all__ = ["BEGIN", "END", "student_source", "student_notebook", "exercises", "write_student_edition",
            "graded_results", "check_failure_reasons", "cell_slice", "cell_seconds", "main"]
@@ -132,7 +132,7 @@ def write_student_edition(src: Path, out: Path) -> list[Path]:
 
     A notebook of ``out`` a student has worked in (changed since the edition wrote it) is never overwritten:
     ValueError naming them, before anything is written."""
-    from .data.io import write_text
+    from mi_lib.data.io import write_text
     src, out = Path(src), Path(out)
     if out.resolve() == src.resolve():
         raise ValueError(f"the student edition must not overwrite the course: --out {out} is the source folder")
@@ -331,7 +331,7 @@ def cell_seconds(cell: dict) -> float:
 
 @user_errors
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m mi_lib.course", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m mi_lib.lessons.course", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     st = sub.add_parser("student", help="write the student edition (solutions removed, outputs cleared)")
     st.add_argument("--src", default="notebooks")

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .data.io import disk_full_named
+from mi_lib.data.io import disk_full_named
 
 __all__ = ["MetricsLog", "read_log", "train_log_series"]
 
@@ -80,7 +80,7 @@ def read_log(path) -> list[dict]:
 
 
 def train_log_series(path, columns=("automask_frac",)) -> dict:
-    """The ``split == "train"`` rows of a training log CSV (:func:`mi_lib.training_log.read_log`) as arrays.
+    """The ``split == "train"`` rows of a training log CSV (:func:`mi_lib.train.log.read_log`) as arrays.
 
     Returns {"step": (N,) int array, column: (N,) float array for each of ``columns``}, sorted by step. A resumed
     run logs the steps between its last checkpoint and the stop twice; the later row of a step replaces the

@@ -1,6 +1,6 @@
-"""The run being trained (MonoIndoor Sec. 4, "Implementation Details"): what :func:`mi_lib.train.train` sets up
+"""The run being trained (MonoIndoor Sec. 4, "Implementation Details"): what :func:`mi_lib.train.loop.train` sets up
 before its loop: device, seeds, the resume checkpoint, data, model, Adam with its two parameter groups, the
-step schedule, ``config.yaml`` and ``log.csv``. :class:`Run` holds it all; :func:`mi_lib.train._loop` advances it.
+step schedule, ``config.yaml`` and ``log.csv``. :class:`Run` holds it all; :func:`mi_lib.train.loop._loop` advances it.
 """
 from __future__ import annotations
 
@@ -11,13 +11,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .checkpoint import build_model, load_checkpoint, load_pose_state, load_state_strict, set_rng_state
-from .config import Config
-from .data.loader import EpochSampler, make_dataset
-from .device import amp_scaler, run_device
-from .run_files import check_resume_config, write_config
-from .schedule import StepSchedule
-from .training_log import MetricsLog
+from mi_lib.checkpoint import build_model, load_checkpoint, load_pose_state, load_state_strict, set_rng_state
+from mi_lib.config.schema import Config
+from mi_lib.data.loader import EpochSampler, make_dataset
+from mi_lib.train.device import amp_scaler, run_device
+from mi_lib.train.run_files import check_resume_config, write_config
+from mi_lib.train.schedule import StepSchedule
+from mi_lib.train.log import MetricsLog
 
 __all__ = ["Run", "setup", "datasets", "model_and_optimizer", "seed_everything"]
 
@@ -31,7 +31,7 @@ def seed_everything(seed: int) -> None:
 
 @dataclass
 class Run:
-    """A run being trained: what :func:`setup` builds and :func:`mi_lib.train._loop` advances (``epoch``, ``step``,
+    """A run being trained: what :func:`setup` builds and :func:`mi_lib.train.loop._loop` advances (``epoch``, ``step``,
     ``last_good``: the last checkpoint written with finite weights, (path, step) or None)."""
     cfg: Config
     device: torch.device

@@ -12,7 +12,9 @@ import socket
 import sys
 from pathlib import Path
 
-__all__ = ["run_lock", "LOCK_NAME", "check_writable"]
+from mi_lib.data.io import check_writable
+
+__all__ = ["run_lock", "LOCK_NAME"]
 
 LOCK_NAME = ".lock"
 
@@ -46,19 +48,6 @@ def _try_create(path: Path) -> bool:
     with os.fdopen(fd, "w") as f:
         f.write(f"{os.getpid()} {socket.gethostname()}\n")
     return True
-
-
-def check_writable(folder, what: str = "output folder") -> Path:
-    """Create ``folder`` (with its parents) and check that this process may write into it. ValueError in one line
-    naming it when not (a path below a file, no permission, a read-only file system). Returns it as a Path."""
-    folder = Path(folder)
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise ValueError(f"cannot write to the {what} {folder}: {e.strerror or e}") from None
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise ValueError(f"cannot write to the {what} {folder}: permission denied or a read-only file system")
-    return folder
 
 
 def acquire(out_dir) -> Path:

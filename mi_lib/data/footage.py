@@ -90,7 +90,7 @@ def track_points(gray0: np.ndarray, gray1: np.ndarray, max_corners: int = 400,
 
 def rotation_angle_deg(R: np.ndarray) -> float:
     """Angle of a (3, 3) rotation matrix, degrees (:func:`mi_lib.geometry.rotation_angle_deg`)."""
-    from .geometry import rotation_angle_deg as angle
+    from mi_lib.geometry import rotation_angle_deg as angle
     return float(angle(R))
 
 
@@ -268,8 +268,8 @@ def footage_intrinsics(folder, spec, width: int, height: int) -> tuple[np.ndarra
     """(K (3, 3) at (width, height), its source): ``spec`` ("fx,fy,cx,cy" or a txt file), else
     ``folder/camera-intrinsics.txt``, else :func:`assumed_intrinsics` (the source says so). ValueError when K does
     not fit the image size (:func:`mi_lib.data.io.check_intrinsics`)."""
-    from .data.io import check_intrinsics
-    from .data.rgbd import INTRINSICS_FILE, find_intrinsics
+    from mi_lib.data.io import check_intrinsics
+    from mi_lib.data.rgbd import INTRINSICS_FILE, find_intrinsics
     if spec is not None or os.path.isfile(os.path.join(folder, INTRINSICS_FILE)):
         K, source = find_intrinsics(folder, spec, root=folder)
     else:

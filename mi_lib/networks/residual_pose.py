@@ -33,8 +33,11 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from .geometry import pose_vec_to_mat, warp
-from .networks import CorrelationPoseEncoder, PoseDecoder, ResnetEncoder, full_precision
+from mi_lib.geometry import pose_vec_to_mat, warp
+from mi_lib.networks.pose_corr import CorrelationPoseEncoder
+from mi_lib.networks.pose_decoder import PoseDecoder
+from mi_lib.networks.resnet_encoder import ResnetEncoder
+from mi_lib.networks.layers import full_precision
 
 __all__ = ["ResidualPoseNet", "compose_residual", "full_precision_warp", "full_precision_pose"]
 
@@ -74,7 +77,7 @@ class ResidualPoseNet(nn.Module):
         num_residual: k, the number of residual blocks (0 = Monodepth2's single PoseNet).
         zero_init_residual: residual heads start at the identity pose (the initial estimate is kept at first).
         encoder: "resnet" (Monodepth2's two-image ResNet, the paper) or "correlation" (a cost-volume encoder,
-            :class:`mi_lib.networks.CorrelationPoseEncoder`, for the CPU recipe; same interface).
+            :class:`mi_lib.networks.pose_corr.CorrelationPoseEncoder`, for the CPU recipe; same interface).
         zero_init_initial: the initial PoseNet's head starts at the identity pose too (Monodepth2: random init).
         rot_scale, trans_scale: the heads' output factors (:class:`PoseDecoder`; 0.01 each in Monodepth2).
     """
@@ -100,7 +103,7 @@ class ResidualPoseNet(nn.Module):
 
     @classmethod
     def from_config(cls, cfg, pretrained: bool | None = None) -> "ResidualPoseNet":
-        """The pose network of a :class:`mi_lib.config.ModelConfig`: its ``num_layers``, ``num_residual``,
+        """The pose network of a :class:`mi_lib.config.schema.ModelConfig`: its ``num_layers``, ``num_residual``,
         ``residual_zero_init``, ``recipe.pose_encoder`` and ``diagnostics`` (pose width, initial head's zero init,
         output factors). ``pretrained``: ImageNet init of the ResNet pose encoder (``None``: ``cfg.pretrained``)."""
         d = cfg.diagnostics

@@ -8,7 +8,7 @@ first, so the final table shows it before and after the continuation (row ``ship
 ``--from-scratch`` trains from random weights instead (no "before" row). The progress bar counts the budget's
 seconds (``--minutes 0``: no time limit, the trainer's step bar over the recipe's epochs instead).
 
-``python -m mi_lib.demo [--minutes 6] [--from-scratch] [--out runs/demo] [--eval-samples N]``
+``python -m mi_lib.experiments.demo [--minutes 6] [--from-scratch] [--out runs/demo] [--eval-samples N]``
 """
 from __future__ import annotations
 
@@ -21,12 +21,13 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
-from .checkpoint import load_model, shipped_checkpoint
-from .cli import description, user_errors
-from .config import check_config, resolve
-from .data.loader import make_dataset
-from .evaluate import evaluate_depth_model, format_table, protocol_for, write_json
-from .train import train
+from mi_lib.checkpoint import load_model, shipped_checkpoint
+from mi_lib.cli import description, user_errors
+from mi_lib.config.checks import check_config
+from mi_lib.config.loading import resolve
+from mi_lib.data.loader import make_dataset
+from mi_lib.evaluate.protocols import evaluate_depth_model, format_table, protocol_for, write_json
+from mi_lib.train.loop import train
 
 __all__ = ["run_demo", "main", "DEMO_CONFIG", "DEMO_MARKER", "BudgetBar"]
 
@@ -116,7 +117,7 @@ def _fresh_train_dir(path) -> Path:
         raise ValueError(f"{_shown(path)} exists and is not a demo run folder (no {DEMO_MARKER} file): refusing to "
                          f"delete it; pass another --out (or delete it yourself if it is an older demo run)")
     path.mkdir(parents=True, exist_ok=True)
-    (path / DEMO_MARKER).write_text("made by python -m mi_lib.demo; the next demo run into this folder replaces it\n")
+    (path / DEMO_MARKER).write_text("made by python -m mi_lib.experiments.demo; the next demo run into this folder replaces it\n")
     return path
 
 
@@ -188,7 +189,7 @@ def run_demo(out_dir="runs/demo", minutes: float = 6.0, from_scratch: bool = Fal
                                   "init_from": str(init) if init else None, "images": res["n"],
                                   "stopped": summary["stopped"]}},
                out / "metrics.json")
-    from .viz import save_depth_figures
+    from mi_lib.evaluate.figures import save_depth_figures
     save_depth_figures(res["predictions"], out / "figures")
     better = res["model"]["abs_rel"] < res["constant_depth"]["abs_rel"]
     print(f"wrote {out / 'metrics.json'} and {out / 'figures'}; AbsRel {res['model']['abs_rel']:.3f} vs "
@@ -198,7 +199,7 @@ def run_demo(out_dir="runs/demo", minutes: float = 6.0, from_scratch: bool = Fal
 
 @user_errors
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m mi_lib.demo", description=description(__doc__))
+    p = argparse.ArgumentParser(prog="python -m mi_lib.experiments.demo", description=description(__doc__))
     p.add_argument("--out", default="runs/demo")
     p.add_argument("--minutes", type=float, default=6.0,
                    help="training budget in minutes (fractions allowed; 0: no limit, the recipe's epochs)")

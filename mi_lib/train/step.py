@@ -1,25 +1,21 @@
 """One optimiser step of training (Sec. 4 "Implementation Details"): the model on a batch, the Eq. 7 loss,
-back-propagation and an Adam step, at the precision ``train.amp`` asks for (mi_lib/device.py). The loop around it
-(data order, schedule, logging, checkpoints) is :func:`mi_lib.train.train`; notebook 07 writes this step by hand
+back-propagation and an Adam step, at the precision ``train.amp`` asks for (mi_lib/train/device.py). The loop around it
+(data order, schedule, logging, checkpoints) is :func:`mi_lib.train.loop.train`; notebook 07 writes this step by hand
 (exercise 7.3).
 """
 from __future__ import annotations
 
 import torch
 
-from . import losses
-from .config import Config
-from .device import amp_context, amp_scaler
-from .model import gt_poses
+from mi_lib import losses
+from mi_lib.config.schema import Config
+from mi_lib.train.device import amp_context, amp_scaler
+from mi_lib.model import gt_poses
 
-__all__ = ["train_step", "loss_weights", "oracle_poses", "LOSS_TERMS", "NonFiniteLoss"]
+__all__ = ["train_step", "loss_weights", "oracle_poses", "LOSS_TERMS"]
 
 LOSS_TERMS = ("loss", "photometric", "smoothness", "consistency", "automask_frac")
 _CHECKED = ("loss", "photometric", "smoothness", "consistency")  # automask_frac is a fraction, not a loss
-
-
-class NonFiniteLoss(RuntimeError):
-    """A loss term of a training step is NaN or inf; the step was not taken."""
 
 
 def loss_weights(cfg: Config) -> dict:
@@ -58,7 +54,7 @@ def train_step(model, batch: dict, optimizer, cfg: Config, scaler=None, half=Non
         terms = losses.total(batch, outputs, **loss_weights(cfg))
     for k in _CHECKED:
         if k in terms and not torch.isfinite(terms[k]):
-            raise NonFiniteLoss(f"term {k!r} = {terms[k].item()}")
+            raise losses.NonFiniteLoss(f"term {k!r} = {terms[k].item()}")
     scaler = amp_scaler(half) if scaler is None else scaler
     optimizer.zero_grad(set_to_none=True)
     scaler.scale(terms["loss"]).backward()

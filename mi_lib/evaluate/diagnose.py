@@ -1,11 +1,11 @@
 """Does a trained model learn from the image? The diagnostics of issue 34, for any checkpoint, each number next to
-the reference it has to beat: ``python -m mi_lib.diagnose CHECKPOINT [--split test]``.
+the reference it has to beat: ``python -m mi_lib.evaluate.diagnose CHECKPOINT [--split test]``.
 
 On the model's own world (the checkpoint's config; the synthetic world by default), the test split:
 
 * **depth** (Sec. 4.1's protocol: AbsRel, median scaled per image) next to a constant depth and the **layout
   prior**, the training split's mean relative depth map, one map for every image
-  (:func:`mi_lib.upper_bound.layout_prior`); a row that does not beat the layout prior ignores its input;
+  (:func:`mi_lib.experiments.upper_bound.layout_prior`); a row that does not beat the layout prior ignores its input;
 * **input dependence**: the per-pixel spread across the test images of the median-normalised prediction, over the
   same of the GT depth (0: one map for every image; 1: as varied as the rooms);
 * **sigmoid use**: the 5-95 % range of the decoder's sigma (Eq. 8, or the relative depth's sigmoid with DF) and
@@ -29,15 +29,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from . import geometry, losses
-from .checkpoint import load_model, shipped_checkpoint
-from .cli import description, user_errors
-from .config import apply_overrides, unaugmented
-from .data.loader import make_dataset
-from .evaluate import evaluate_depth_model, protocol_for
-from .model import gt_poses
-from .scale_report import scale_vs_room
-from .upper_bound import layout_prior
+from mi_lib import geometry, losses
+from mi_lib.checkpoint import load_model, shipped_checkpoint
+from mi_lib.cli import description, user_errors
+from mi_lib.config.loading import apply_overrides, unaugmented
+from mi_lib.data.loader import make_dataset
+from mi_lib.evaluate.protocols import evaluate_depth_model, protocol_for
+from mi_lib.model import gt_poses
+from mi_lib.experiments.scale_report import scale_vs_room
+from mi_lib.experiments.upper_bound import layout_prior
 
 __all__ = ["input_dependence", "sigmoid_use", "pose_errors", "photometric_ratio", "median_scaled", "diagnose",
            "format_diagnosis", "main"]
@@ -189,7 +189,7 @@ def format_diagnosis(rep: dict, name: str = "model") -> str:
 
 @user_errors
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m mi_lib.diagnose", description=description(__doc__))
+    p = argparse.ArgumentParser(prog="python -m mi_lib.evaluate.diagnose", description=description(__doc__))
     p.add_argument("checkpoint", help="a checkpoint file or run folder, or a shipped name (full, rp, df, monodepth2)")
     p.add_argument("--split", default="test", choices=("train", "val", "test"))
     p.add_argument("--max-samples", type=int, default=0, help="images to score (0: the whole split)")

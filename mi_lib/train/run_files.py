@@ -1,6 +1,6 @@
 """The files of a training run's folder (``train.out_dir``): ``config.yaml``, the checkpoints (never written with a
 NaN or inf weight; a divergence names the last good one, from which the run resumes) and the check that a resume
-keeps the settings it was trained with. Used by :func:`mi_lib.train.train`.
+keeps the settings it was trained with. Used by :func:`mi_lib.train.loop.train`.
 """
 from __future__ import annotations
 
@@ -10,8 +10,9 @@ from pathlib import Path
 
 import yaml
 
-from .checkpoint import NonFiniteWeights, nonfinite_keys, remove_stale_temp_files, save_checkpoint
-from .config import Config, config_from_dict, config_to_dict
+from mi_lib.checkpoint import NonFiniteWeights, nonfinite_keys, remove_stale_temp_files, save_checkpoint
+from mi_lib.config.schema import Config
+from mi_lib.config.loading import config_from_dict, config_to_dict
 
 __all__ = ["RESUMABLE_KEYS", "check_resume_config", "write_config", "clean_temp_files", "last_good_text",
            "save_good", "check_weights"]

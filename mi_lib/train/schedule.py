@@ -5,7 +5,7 @@ over the first ``train.warmup_steps`` optimiser steps (0 in the paper). One rate
 """
 from __future__ import annotations
 
-from .config import Config
+from mi_lib.config.schema import Config
 
 __all__ = ["epoch_lr", "warmup_factor", "lr_at", "StepSchedule"]
 

@@ -1,4 +1,4 @@
-"""Benchmarks (``make bench`` = ``python -m mi_lib.bench``): printed tables, never timed tests.
+"""Benchmarks (``make bench`` = ``python -m mi_lib.experiments.bench``): printed tables, never timed tests.
 
 1. The Monodepth2-equivalent training step (ResNet-18 depth + pose, frames 0/-1/+1, 4 scales, all losses, Adam):
    seconds/step, images/s, peak memory, at 256x320 batch 4 and 96x128 batch 8.
@@ -8,7 +8,7 @@
 5. ``data_scripts/make_synthetic.py`` end to end (a fresh process, start-up included) in frames/s of wall clock and
    of CPU time, beside the renderer alone in the same run (on shared cores only the ratio compares across runs).
 Runs unchanged on CUDA (``--device cuda``), where peak memory is torch.cuda.max_memory_allocated. The GPU check
-(faithful step with and without AMP, a short training run, one evaluation) is ``python -m mi_lib.gpu_check``.
+(faithful step with and without AMP, a short training run, one evaluation) is ``python -m mi_lib.experiments.gpu_check``.
 """
 from __future__ import annotations
 
@@ -23,16 +23,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from . import losses
-from .checkpoint import build_model
-from .config import resolve
-from .data.common import make_sample
-from .data.loader import to_device
-from .train import amp_context, amp_dtype, amp_scaler
+from mi_lib import losses
+from mi_lib.checkpoint import build_model
+from mi_lib.config.loading import resolve
+from mi_lib.data.common import make_sample
+from mi_lib.data.loader import to_device
+from mi_lib.train.device import amp_context, amp_dtype, amp_scaler
 
 __all__ = ["fake_batch", "time_train_step", "time_inference", "time_make_synthetic", "main"]
 
-MAKE_SYNTHETIC = Path(__file__).resolve().parent.parent / "data_scripts" / "make_synthetic.py"
+MAKE_SYNTHETIC = Path(__file__).resolve().parents[2] / "data_scripts" / "make_synthetic.py"
 
 
 def fake_batch(batch_size: int, height: int, width: int, device, frame_ids=(0, -1, 1), seed: int = 0) -> dict:
@@ -117,7 +117,8 @@ def _table(rows, cols, fmt) -> str:
 
 def bench_data(quick: bool) -> None:
     try:
-        from .data.synthetic import SyntheticDataset, bench_render
+        from mi_lib.data.synthetic.dataset import SyntheticDataset
+        from mi_lib.data.synthetic.render import bench_render
     except ImportError as e:
         print(f"(synthetic world not available: {e})")
         return
@@ -159,7 +160,7 @@ def bench_make_synthetic(quick: bool) -> None:
     if not MAKE_SYNTHETIC.is_file():
         print(f"\n(make_synthetic benchmark skipped: {MAKE_SYNTHETIC} not found)")
         return
-    from .data.synthetic import bench_render
+    from mi_lib.data.synthetic.render import bench_render
     scenes, frames = (2, 5) if quick else (6, 10)
     print(f"\n## data_scripts/make_synthetic.py end to end ({scenes} scenes x {frames} frames, 256x320, start-up "
           f"included)")
@@ -171,7 +172,7 @@ def bench_make_synthetic(quick: bool) -> None:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m mi_lib.bench",
+    p = argparse.ArgumentParser(prog="python -m mi_lib.experiments.bench",
                                 description=" ".join(__doc__.split("\n\n")[0].split()))  # the first paragraph
     p.add_argument("--device", default="auto")
     p.add_argument("--quick", action="store_true", help="fewer steps and presets")

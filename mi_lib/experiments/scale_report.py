@@ -12,7 +12,7 @@ what S supplies; these functions measure it instead:
   active (a ReLU unit off for every image passes no gradient), the largest bin probability (a one-hot softmax
   passes none), and the gradient norm of S with respect to FC1, FC2 and the head's weights.
 
-CLI: ``python -m mi_lib.scale_report --checkpoint mi_lib/checkpoints/full/model.pt [--split test]`` prints both.
+CLI: ``python -m mi_lib.experiments.scale_report --checkpoint mi_lib/checkpoints/full/model.pt [--split test]`` prints both.
 """
 from __future__ import annotations
 
@@ -24,8 +24,8 @@ import torch
 import torch.nn.functional as F
 from tqdm.auto import tqdm
 
-from .cli import user_errors
-from .metrics import average_errors, evaluate_depth
+from mi_lib.cli import user_errors
+from mi_lib.evaluate.metrics import average_errors, evaluate_depth
 
 __all__ = ["spearman", "scale_vs_room", "head_health", "format_scale_report", "main"]
 
@@ -149,16 +149,16 @@ def format_scale_report(rep: dict, health: dict | None = None, name: str = "mode
 
 @user_errors
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m mi_lib.scale_report", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m mi_lib.experiments.scale_report", description=__doc__.split("\n\n")[0])
     p.add_argument("--checkpoint", required=True)
     p.add_argument("--split", default="test")
     p.add_argument("--max-samples", type=int, default=0)
     p.add_argument("--every", type=int, default=1, help="every K-th item of the split (all rooms, fewer images)")
     a = p.parse_args(argv)
-    from .checkpoint import load_model
-    from .config import unaugmented
-    from .data.loader import make_dataset
-    from .evaluate import protocol_for
+    from mi_lib.checkpoint import load_model
+    from mi_lib.config.loading import unaugmented
+    from mi_lib.data.loader import make_dataset
+    from mi_lib.evaluate.protocols import protocol_for
     model, cfg = load_model(a.checkpoint)
     cfg = unaugmented(cfg)
     ds = make_dataset(cfg, a.split, depth=True)

@@ -6,9 +6,9 @@ saves and exits; a non-finite loss stops with the step and term named, and non-f
 run stops naming the step and the last good checkpoint, from which it resumes). ``torchrun --nproc_per_node=N -m
 mi_lib.train ...`` trains data-parallel (DistributedSampler-style sharding, rank-0 logging and checkpoints).
 
-The pieces, as a student reads them: :func:`mi_lib.train_step.train_step` (one optimiser step of Eq. 7),
-:class:`mi_lib.schedule.StepSchedule` (warm-up and epoch decay, one rate per step),
-:func:`mi_lib.train_run.setup` (the run: device, data, model, optimiser, resume), :func:`_loop` (epochs of steps;
+The pieces, as a student reads them: :func:`mi_lib.train.step.train_step` (one optimiser step of Eq. 7),
+:class:`mi_lib.train.schedule.StepSchedule` (warm-up and epoch decay, one rate per step),
+:func:`mi_lib.train.run.setup` (the run: device, data, model, optimiser, resume), :func:`_loop` (epochs of steps;
 after each step :func:`_after_step`: the log row, validation, checkpoints, the time budget; after each epoch
 :func:`_end_epoch`) and :func:`_two_stage` (the recipe of ``train.pose_stage_steps``).
 """
@@ -26,17 +26,20 @@ import torch.distributed as dist
 import yaml
 from tqdm.auto import tqdm
 
-from .checkpoint import check_not_shipped, load_checkpoint
-from .cli import description, user_errors
-from .config import Config, check_config, resolve
-from .data.loader import make_loader, to_device
-from .device import amp_context, amp_dtype, amp_scaler, dist_info, pick_device
-from .run_files import check_weights, clean_temp_files, last_good_text, save_good
-from .runlock import run_lock
-from .schedule import lr_at, warmup_factor
-from .train_run import Run, seed_everything, setup
-from .train_step import LOSS_TERMS, NonFiniteLoss, train_step
-from .validate import validate
+from mi_lib.checkpoint import check_not_shipped, load_checkpoint
+from mi_lib.cli import description, user_errors
+from mi_lib.config.schema import Config
+from mi_lib.config.checks import check_config
+from mi_lib.config.loading import resolve
+from mi_lib.data.loader import make_loader, to_device
+from mi_lib.train.device import amp_context, amp_dtype, amp_scaler, dist_info, pick_device
+from mi_lib.train.run_files import check_weights, clean_temp_files, last_good_text, save_good
+from mi_lib.train.runlock import run_lock
+from mi_lib.train.schedule import lr_at, warmup_factor
+from mi_lib.train.run import Run, seed_everything, setup
+from mi_lib.train.step import LOSS_TERMS, train_step
+from mi_lib.losses import NonFiniteLoss
+from mi_lib.evaluate.protocols import validate
 
 __all__ = ["train", "main", "train_step", "lr_at", "warmup_factor", "seed_everything", "pick_device", "amp_dtype",
            "amp_context", "amp_scaler", "LOSS_TERMS", "NonFiniteLoss", "pose_stage_config"]
@@ -49,7 +52,7 @@ def train(cfg: Config, resume: bool = True, progress: bool = True, callback=None
     ``callback(step, terms)`` is called after every logged step (the notebooks draw live loss curves with it).
     Resumes from ``out_dir/last.pt`` when present and ``resume``. Out-of-range values (``check_config``) raise
     ValueError before anything is written, and so do a folder in use by another run (``out_dir/.lock``,
-    mi_lib/runlock.py) and a resume whose settings differ from the checkpoint's (``check_resume_config``); a start
+    mi_lib/train/runlock.py) and a resume whose settings differ from the checkpoint's (``check_resume_config``); a start
     that fails later (data, init checkpoint) leaves ``config.yaml`` and ``log.csv`` as they were. Weights that
     turn NaN or inf raise NonFiniteWeights (nothing saved) naming the step and the last good checkpoint. An
     ``out_dir`` in a shipped model (mi_lib/checkpoints/<name> holding model.pt) is refused: export to a new name.
@@ -245,7 +248,7 @@ def main(argv=None) -> int:
     if a.export and summary.get("pose_stage"):
         print("the pose stage stopped early: nothing exported; re-run the command to continue", file=sys.stderr)
     elif a.export and summary["stopped"] != "interrupted":
-        from .checkpoint import export_checkpoint
+        from mi_lib.checkpoint import export_checkpoint
         cmd = "python -m mi_lib.train " + " ".join(sys.argv[1:] if argv is None else argv)
         print(f"exported {export_checkpoint(summary['checkpoint'], a.export, cmd)}")
     if int(os.environ.get("RANK", "0")) == 0:

@@ -5,7 +5,7 @@ self-supervised run (Eq. 7) barely beats the constant-depth reference: on the sy
 depth network trained on GT depth for the recipe's budget reaches what the self-supervised one does on the recipe's
 32 rooms, and far more with 1024 rooms (``mi_lib/checkpoints/README.md``, "Why the margin is small").
 
-``python -m mi_lib.upper_bound --config demo_synthetic --steps 3000 --set data.num_scenes=1024 ...`` trains the depth
+``python -m mi_lib.experiments.upper_bound --config demo_synthetic --steps 3000 --set data.num_scenes=1024 ...`` trains the depth
 network (encoder, decoder, scale net; no pose) with the scale-invariant log loss, evaluates it on the test split like
 ``mi_lib.evaluate`` (median scaled, next to the constant reference and the training set's mean layout,
 :func:`layout_prior`) and writes ``metrics.json``.
@@ -19,12 +19,12 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
-from .checkpoint import build_model
-from .cli import description, user_errors
-from .config import resolve, unaugmented
-from .data.loader import EpochSampler, make_dataset, make_loader
-from .evaluate import evaluate_depth_model, format_table, protocol_for, write_json
-from .train import seed_everything
+from mi_lib.checkpoint import build_model
+from mi_lib.cli import description, user_errors
+from mi_lib.config.loading import resolve, unaugmented
+from mi_lib.data.loader import EpochSampler, make_dataset, make_loader
+from mi_lib.evaluate.protocols import evaluate_depth_model, format_table, protocol_for, write_json
+from mi_lib.train.run import seed_everything
 
 __all__ = ["silog_loss", "train_supervised", "LayoutPrior", "layout_prior", "main"]
 
@@ -122,7 +122,7 @@ def layout_prior(dataset, min_depth: float = 0.1, max_depth: float = 20.0, max_s
 
 @user_errors
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m mi_lib.upper_bound", description=description(__doc__))
+    p = argparse.ArgumentParser(prog="python -m mi_lib.experiments.upper_bound", description=description(__doc__))
     p.add_argument("--config", default="demo_synthetic")
     p.add_argument("--preset", default=None)
     p.add_argument("--steps", type=int, default=0, help="optimiser steps (default: the config's train.max_steps)")

@@ -12,7 +12,7 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from .geometry import rotation_angle_deg
+from mi_lib.geometry import rotation_angle_deg
 
 __all__ = [
     "DEPTH_METRICS",

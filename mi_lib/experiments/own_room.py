@@ -1,20 +1,20 @@
 """Your own room: from your footage to depth maps, a point cloud and a report in one command (MonoIndoor Sec. 3 as
 test-time training: self-supervised on the clip itself; ground truth, when there is some, is only scored).
 
-``python -m mi_lib.own_room INPUT --out DIR [--minutes 3] [--intrinsics fx,fy,cx,cy] [--depth-scale 1000]
+``python -m mi_lib.experiments.own_room INPUT --out DIR [--minutes 3] [--intrinsics fx,fy,cx,cy] [--depth-scale 1000]
 [--export DIR]``
 
 INPUT (or ``embedded:<name>``, a clip shipped in the package): a video; an image folder (K: ``--intrinsics``, else
 ``camera-intrinsics.txt`` in it (beside a video), else a 60 deg horizontal field of view, said so); an RGB-D sequence
 folder (7-Scenes layout, :mod:`mi_lib.data.rgbd`, or ``color/`` + ``depth/`` sub-folders, :mod:`mi_lib.data.paired`)
-or a TUM sequence folder. It measures the motion and picks the frame gap g (:mod:`mi_lib.footage`), trains
+or a TUM sequence folder. It measures the motion and picks the frame gap g (:mod:`mi_lib.data.footage`), trains
 ``configs/real_clip.yaml`` with frame_ids (0, -g, g) for ``--minutes`` at 96x128 (4:3; else
-:func:`mi_lib.footage.network_size`), and writes into DIR: ``depth/`` (``*_depth.png`` colour, ``*_depth_mm.png``
-16-bit mm in the model's scale), ``room.ply`` (:mod:`mi_lib.pointcloud`), ``loss.png``, ``train/``, and last
+:func:`mi_lib.data.footage.network_size`), and writes into DIR: ``depth/`` (``*_depth.png`` colour, ``*_depth_mm.png``
+16-bit mm in the model's scale), ``room.ply`` (:mod:`mi_lib.evaluate.pointcloud`), ``loss.png``, ``train/``, and last
 ``report.md`` + ``report.json`` (with GT depth: AbsRel, RMS, d1 median scaled per image, beside the median-scaled
-constant depth of mi_lib.evaluate.evaluate_depth_model). ``--export DIR``: also a small shipped model with the report
+constant depth of mi_lib.evaluate.protocols.evaluate_depth_model). ``--export DIR``: also a small shipped model with the report
 (never into an existing shipped model). DIR holds exactly one run: one holding an earlier run is refused unless
-``--overwrite``, and the new run is written beside it and replaces it whole at the end (mi_lib/run_folder.py).
+``--overwrite``, and the new run is written beside it and replaces it whole at the end (mi_lib/experiments/run_folder.py).
 Exit codes: 0 done; 2 bad input (one ``error:`` line); 3 parallax below ``footage.PARALLAX_FLOOR_PX`` at every gap
 (report written, nothing trained; ``--force`` trains anyway); 130 Ctrl-C (nothing written, an earlier run kept).
 Atomic writes; ``OMP_NUM_THREADS`` sets the threads.
@@ -32,8 +32,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from . import footage as fm
-from .cli import description, user_errors
+from mi_lib.data import footage as fm
+from mi_lib.cli import description, user_errors
 
 __all__ = ["Footage", "load_footage", "make_config", "run", "main"]
 
@@ -62,13 +62,13 @@ class Footage:
     @property
     def work_K(self) -> np.ndarray:
         """K (3, 3) at the working size (width <= ``WORK_WIDTH``)."""
-        from .geometry import scale_intrinsics
+        from mi_lib.geometry import scale_intrinsics
         s = min(1.0, WORK_WIDTH / self.native[0])
         return scale_intrinsics(self.K, s, s)
 
     def frame(self, i: int) -> np.ndarray:
         """Frame i as (H, W, 3) uint8 RGB at the working size."""
-        from .data.io import read_rgb
+        from mi_lib.data.io import read_rgb
         if isinstance(self.frames[i], np.ndarray):
             return self.frames[i]
         img, size = read_rgb(self.frames[i]), _work_size(self.native)
@@ -82,7 +82,7 @@ def _work_size(native: tuple) -> tuple[int, int]:
 
 
 def _video(path: str, spec) -> Footage:
-    from .data.folder import read_video
+    from mi_lib.data.folder import read_video
     cap = cv2.VideoCapture(path)
     stride = max(1, math.ceil((cap.get(cv2.CAP_PROP_FRAME_COUNT) if cap.isOpened() else 0) / MAX_VIDEO_FRAMES))
     cap.release()
@@ -95,8 +95,8 @@ def _video(path: str, spec) -> Footage:
 
 
 def _images(path: str, spec) -> Footage:
-    from .data.folder import list_images
-    from .data.image_files import check_decodes, check_frames
+    from mi_lib.data.folder import list_images
+    from mi_lib.data.image_files import check_decodes, check_frames
     files = list_images(path)
     h, w = check_frames(files)  # every frame whole and of one size (ValueError naming the first that is not)
     check_decodes(files)  # and none damaged part-way (OpenCV would decode it with only libjpeg's warning)
@@ -107,8 +107,8 @@ def _images(path: str, spec) -> Footage:
 
 def _sequence(path: str, spec, depth_scale: float, is_tum: bool) -> Footage:
     """A TUM or an RGB-D (7-Scenes layout) sequence folder, read by its loader (which checks it)."""
-    from .data import rgbd, tum
-    from .data.image_files import check_decodes, image_size
+    from mi_lib.data import rgbd, tum
+    from mi_lib.data.image_files import check_decodes, image_size
     extra = {"intrinsics": spec} if spec is not None else {}
     if is_tum:
         seq, own = tum.load_sequence(path, spec), os.path.join(path, "intrinsics.txt")
@@ -126,9 +126,9 @@ def _sequence(path: str, spec, depth_scale: float, is_tum: bool) -> Footage:
 
 def load_footage(path, intrinsics=None, depth_scale: float = 1000.0) -> Footage:
     """INPUT (module docstring) -> :class:`Footage`. ValueError / FileNotFoundError naming what is wrong."""
-    from .data.folder import VIDEO_EXTS
-    from .data.rgbd import is_sequence_dir
-    from .data.samples import resolve_root
+    from mi_lib.data.folder import VIDEO_EXTS
+    from mi_lib.data.rgbd import is_sequence_dir
+    from mi_lib.data.samples import resolve_root
     spec, path = os.fspath(path), resolve_root(os.fspath(path))  # "embedded:tum_fr1_xyz": a clip in the package
     if os.path.isfile(path) and path.lower().endswith(VIDEO_EXTS):
         return _video(path, intrinsics)
@@ -144,7 +144,8 @@ def load_footage(path, intrinsics=None, depth_scale: float = 1000.0) -> Footage:
 
 def make_config(fo: Footage, gap: int, size: tuple[int, int], minutes: float, steps: int, out_dir):
     """The ``real_clip`` recipe on this footage: frame_ids (0, -gap, gap), ``size`` (h, w), the budgets."""
-    from .config import check_config, resolve
+    from mi_lib.config.checks import check_config
+    from mi_lib.config.loading import resolve
     over = {"data.name": fo.data["name"], "data.root": fo.data["root"], "data.extra": dict(fo.data["extra"]),
             "data.height": size[0], "data.width": size[1], "model.frame_ids": [0, -gap, gap],
             "train.max_minutes": minutes, "train.max_steps": steps, "train.out_dir": str(out_dir),
@@ -156,7 +157,7 @@ def make_config(fo: Footage, gap: int, size: tuple[int, int], minutes: float, st
 
 def _eval_set(fo: Footage, size):
     """Up to ~30 frames with GT depth as an evaluation set (ValueError for a bad depth PNG), or None."""
-    from .data.registry import get_dataset
+    from mi_lib.data.registry import get_dataset
     if not fo.has_depth:
         return None
     ds = get_dataset(fo.data["name"], fo.data["root"], "test", size[0], size[1],
@@ -169,8 +170,8 @@ def _eval_set(fo: Footage, size):
 def _loss_plot(log_csv: Path, path: Path) -> list:
     """``loss.png`` of the training log (atomic); returns its (step, loss) rows."""
     from matplotlib.figure import Figure
-    from .data.io import atomic_path
-    from .training_log import read_log
+    from mi_lib.data.io import atomic_path
+    from mi_lib.train.log import read_log
     rows = [(r["step"], r["loss"]) for r in read_log(log_csv) if r.get("split") == "train" and "loss" in r]
     fig = Figure(figsize=(5, 3), layout="tight")
     ax = fig.add_subplot(xlabel="step", ylabel="training loss (Eq. 7)")
@@ -183,9 +184,9 @@ def _loss_plot(log_csv: Path, path: Path) -> list:
 def _outputs(fo: Footage, model, cfg, gap: int, out: Path, device) -> dict:
     """depth/ maps and room.ply; returns what was written."""
     from tqdm.auto import tqdm
-    from .geometry import scale_intrinsics
-    from .pointcloud import fuse_keyframes, keyframes, write_ply
-    from .predict import predict_image, write_depth_pngs
+    from mi_lib.geometry import scale_intrinsics
+    from mi_lib.evaluate.pointcloud import fuse_keyframes, keyframes, write_ply
+    from mi_lib.evaluate.predict import predict_image, write_depth_pngs
     h, w = cfg.data.height, cfg.data.width
     idx = np.unique(np.linspace(0, len(fo) - 1, min(MAX_DEPTH_MAPS, len(fo))).round().astype(int))
     for i in tqdm(idx, desc="depth maps", unit="frame"):
@@ -201,7 +202,7 @@ def _outputs(fo: Footage, model, cfg, gap: int, out: Path, device) -> dict:
 
 def _write_report(r: dict, out: Path) -> None:
     """``report.md`` from the report dict, then ``report.json`` (last: its presence means the run completed)."""
-    from .data.io import write_text
+    from mi_lib.data.io import write_text
     g, t, m, pc = r["gap"], r.get("training"), r.get("metrics"), r.get("point_cloud")
     L = [f"# Your own room: {r['input']}", "", f"- footage: {r['kind']}, {r['frames']} frames of "
          f"{r['native_size'][0]}x{r['native_size'][1]}{''.join('; ' + n for n in r['notes'])}",
@@ -261,9 +262,9 @@ class Interrupted(KeyboardInterrupt):
 def _check_paths(a: argparse.Namespace) -> Path:
     """``--out`` and ``--export`` checked before anything is written: not the input (nor a folder holding it), not
     a shipped model, no earlier run without ``--overwrite``, no files of anything else. Returns ``--out``."""
-    from .checkpoint import check_not_shipped
-    from .data.samples import resolve_root
-    from .run_folder import check_replaceable
+    from mi_lib.checkpoint import check_not_shipped
+    from mi_lib.data.samples import resolve_root
+    from mi_lib.experiments.run_folder import check_replaceable
     out, src = Path(a.out).resolve(), Path(resolve_root(os.fspath(a.input))).resolve()
     if out == src or out in src.parents:
         raise ValueError(f"--out {a.out} is the input folder (or holds it): its outputs would become input, and "
@@ -278,7 +279,7 @@ def _check_paths(a: argparse.Namespace) -> Path:
 def _train_outputs(a: argparse.Namespace, fo: Footage, r: dict, size, eval_set, stage: Path) -> None:
     """Train into ``stage/train`` and write the outputs and the report into ``stage`` (the report dict ``r``
     grows). Interrupted when training was stopped by Ctrl-C."""
-    from .train import train
+    from mi_lib.train.loop import train
     cfg = make_config(fo, r["gap"], size, a.minutes, a.steps, stage / "train")
     s = train(cfg, resume=False)
     if s["stopped"] == "interrupted":
@@ -290,7 +291,7 @@ def _train_outputs(a: argparse.Namespace, fo: Footage, r: dict, size, eval_set, 
                      "loss_first": round(loss[0][1], 4) if loss else None,
                      "loss_last": round(loss[-1][1], 4) if loss else None}
     if eval_set is not None:
-        from .evaluate import evaluate_depth_model, protocol_for
+        from mi_lib.evaluate.protocols import evaluate_depth_model, protocol_for
         res = evaluate_depth_model(model, eval_set, protocol_for(fo.data["name"]), device)
         r["metrics"] = {"model": res["model"], "constant_depth": res["constant_depth"], "n": res["n"]}
     r.update(_outputs(fo, model, cfg, r["gap"], stage, device))
@@ -303,7 +304,7 @@ def _settle_config(out: Path) -> None:
     import yaml
     path = out / "train" / "config.yaml"
     if path.is_file():
-        from .data.io import write_text
+        from mi_lib.data.io import write_text
         d = yaml.safe_load(path.read_text())
         d["train"]["out_dir"] = str(out / "train")
         write_text(path, yaml.safe_dump(d, sort_keys=False))
@@ -311,8 +312,8 @@ def _settle_config(out: Path) -> None:
 
 def run(a: argparse.Namespace) -> int:
     """The command (module docstring) with parsed arguments; ValueError / OSError for bad input, Interrupted for
-    Ctrl-C in training. ``--out`` is written only at the end (:func:`mi_lib.run_folder.staged_run`)."""
-    from .run_folder import staged_run
+    Ctrl-C in training. ``--out`` is written only at the end (:func:`mi_lib.experiments.run_folder.staged_run`)."""
+    from mi_lib.experiments.run_folder import staged_run
     fo = load_footage(a.input, a.intrinsics, a.depth_scale)
     size = a.size or fm.network_size(*fo.native)
     eval_set = _eval_set(fo, size)  # first: a bad depth PNG fails before anything is measured or written
@@ -339,7 +340,7 @@ def _export(out: Path, dst: Path, command: str) -> None:
     """A shipped model of this run (:func:`mi_lib.checkpoint.export_checkpoint`: float16 weights, config, log)
     with the report, its JSON and the loss plot beside it."""
     import shutil
-    from .checkpoint import export_checkpoint
+    from mi_lib.checkpoint import export_checkpoint
     export_checkpoint(out / "train" / "last.pt", dst, command)
     for name in ("report.md", "report.json", "loss.png"):
         shutil.copyfile(out / name, dst / name)
@@ -356,7 +357,7 @@ def _size(text: str) -> tuple[int, int]:
 
 @user_errors
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m mi_lib.own_room", description=description(__doc__))
+    p = argparse.ArgumentParser(prog="python -m mi_lib.experiments.own_room", description=description(__doc__))
     p.add_argument("input", help="a video, an image folder, an RGB-D (7-Scenes layout) or a TUM sequence folder")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--minutes", type=float, default=3.0, help="training budget (wall clock)")
@@ -371,7 +372,7 @@ def main(argv=None) -> int:
     p.add_argument("--overwrite", action="store_true", help="replace the earlier run in --out (at the end, whole)")
     a = p.parse_args(argv)
     threads = os.environ.get("OMP_NUM_THREADS", "")
-    a.command = (f"OMP_NUM_THREADS={threads} " if threads else "") + "python -m mi_lib.own_room " + " ".join(
+    a.command = (f"OMP_NUM_THREADS={threads} " if threads else "") + "python -m mi_lib.experiments.own_room " + " ".join(
         sys.argv[1:] if argv is None else map(str, argv))
     if (not (math.isfinite(a.minutes) and math.isfinite(a.depth_scale)) or a.minutes < 0 or a.steps < 0
             or a.gap < 0 or not a.minutes + a.steps > 0 or not a.depth_scale > 0):

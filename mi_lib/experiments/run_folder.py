@@ -2,7 +2,7 @@
 
 :func:`check_replaceable` refuses, before anything is written, a folder holding files the command did not make,
 and a folder holding an earlier run unless it is to be replaced (``--overwrite``). :func:`staged_run` locks the
-folder (its ``.lock``, mi_lib/runlock.py, and that of each training sub-folder already there, so no ``mi_lib.train``
+folder (its ``.lock``, mi_lib/train/runlock.py, and that of each training sub-folder already there, so no ``mi_lib.train``
 writes into it meanwhile), writes the new run into a hidden staging folder beside it and swaps it in only when the
 run completes; an error or Ctrl-C removes the staging folder and leaves the earlier run as it was.
 """
@@ -14,7 +14,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from .runlock import LOCK_NAME, run_lock
+from mi_lib.train.runlock import LOCK_NAME, run_lock
 
 __all__ = ["check_replaceable", "staged_run", "staging_path"]
 

@@ -1,6 +1,6 @@
 """Depth prediction on an image, a folder of images or a video (Sec. 3.2: depth = S x relative depth).
 
-``python -m mi_lib.predict PATH [--checkpoint CKPT | --shipped full] [--out DIR]`` writes, per frame, a colourised
+``python -m mi_lib.evaluate.predict PATH [--checkpoint CKPT | --shipped full] [--out DIR]`` writes, per frame, a colourised
 ``<name>_depth.png`` and the raw ``<name>_depth.npy`` (metres; up to the monocular scale ambiguity for models
 trained from video alone). Images of a folder that share a name (``a.png``, ``a.jpg``) keep their extension in it
 (``a_png_depth.png``, ``a_jpg_depth.png``): no input overwrites another's output. A folder's images are checked
@@ -17,9 +17,9 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from .cli import description, user_errors
-from .data.folder import VIDEO_EXTS
-from .data.io import atomic_path, write_png
+from mi_lib.cli import description, user_errors
+from mi_lib.data.folder import VIDEO_EXTS
+from mi_lib.data.io import atomic_path, write_png
 
 __all__ = ["predict_image", "frame_names", "iter_frames", "predict_path", "depth_to_mm", "write_depth_pngs", "main"]
 
@@ -40,7 +40,7 @@ def predict_image(model, rgb: np.ndarray, height: int, width: int, device="cpu",
                   max_side: int | None = None) -> np.ndarray:
     """(H0, W0, 3) uint8 RGB -> (H0, W0) float32 depth (metres), predicted at (height, width), resized back (to a
     long side of ``max_side`` at most, when given)."""
-    from .data.common import check_resolution
+    from mi_lib.data.common import check_resolution
     check_resolution(height, width)
     x = cv2.resize(rgb, (width, height), interpolation=cv2.INTER_AREA).astype(np.float32) / 255.0
     x = torch.from_numpy(x.transpose(2, 0, 1))[None].to(device)
@@ -70,7 +70,7 @@ def iter_frames(path):
     if not path.exists():
         raise FileNotFoundError(f"input not found: {path}")
     if path.is_dir():
-        from .data.folder import split_depth_images
+        from mi_lib.data.folder import split_depth_images
         files, depth = split_depth_images(sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_EXT))
         if depth:  # an RGB-D sequence folder (7-Scenes layout): its *.depth.png are GT, not frames
             print(f"note: {path}: skipping {len(depth)} depth images (*.depth.png); predicting the {len(files)} "
@@ -105,7 +105,7 @@ def check_images(files) -> None:
     """ValueError naming the first of ``files`` cut short (:func:`mi_lib.data.image_files.image_complete`), whose
     header cannot be read, or damaged part-way (:func:`~mi_lib.data.image_files.check_decodes`): checked before the
     first depth map is written, not as the frames are reached."""
-    from .data.image_files import check_decodes, image_complete, image_size
+    from mi_lib.data.image_files import check_decodes, image_complete, image_size
     for f in files:
         if not image_complete(f):
             raise ValueError(f"{f}: truncated image (the end of its data is missing: a copy or download cut short?);"
@@ -120,7 +120,7 @@ def check_images(files) -> None:
 def predict_path(model, path, out_dir, height: int, width: int, device="cpu", progress: bool = True) -> int:
     """Predict every frame of ``path`` into ``out_dir`` (depth maps of at most ``MAX_OUTPUT_SIDE``, float32);
     returns the number of frames written. ValueError, before writing it, for a depth map holding NaN or inf."""
-    from .viz import colorize_depth
+    from mi_lib.evaluate.figures import colorize_depth
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     n = 0
@@ -144,10 +144,10 @@ def depth_to_mm(depth: np.ndarray) -> np.ndarray:
 
 
 def write_depth_pngs(out_dir, name: str, depth: np.ndarray) -> tuple[Path, Path]:
-    """Write ``<name>_depth.png`` (colourised, :func:`mi_lib.viz.colorize_depth`) and ``<name>_depth_mm.png``
+    """Write ``<name>_depth.png`` (colourised, :func:`mi_lib.evaluate.figures.colorize_depth`) and ``<name>_depth_mm.png``
     (16-bit millimetres, :func:`depth_to_mm`) of an (H, W) depth in metres into ``out_dir``, each atomically."""
-    from .data.io import write_png
-    from .viz import colorize_depth
+    from mi_lib.data.io import write_png
+    from mi_lib.evaluate.figures import colorize_depth
     out = Path(out_dir)
     colour, mm = out / f"{name}_depth.png", out / f"{name}_depth_mm.png"
     write_png(colour, colorize_depth(depth))
@@ -157,9 +157,9 @@ def write_depth_pngs(out_dir, name: str, depth: np.ndarray) -> tuple[Path, Path]
 
 @user_errors
 def main(argv=None) -> int:
-    from .checkpoint import load_model, shipped_checkpoint
-    from .runlock import check_writable
-    p = argparse.ArgumentParser(prog="python -m mi_lib.predict", description=description(__doc__))
+    from mi_lib.checkpoint import load_model, shipped_checkpoint
+    from mi_lib.data.io import check_writable
+    p = argparse.ArgumentParser(prog="python -m mi_lib.evaluate.predict", description=description(__doc__))
     p.add_argument("path", help="an image, a folder of images, or a video")
     p.add_argument("--checkpoint", default=None, help="a checkpoint from mi_lib.train")
     p.add_argument("--shipped", default="full", help="name of a shipped checkpoint (used without --checkpoint)")

@@ -1,7 +1,7 @@
 """The ablations: Tables 2 and 3 (monodepth2 / df / rp / full) and Table 1 (the scale-network designs, all with
 residual pose), each row trained on the same budget and data and evaluated alike.
 
-``python -m mi_lib.ablation --out runs/ablation [--steps N] [--table 3|2|1] [--config NAME] [--set KEY=VALUE ...]``
+``python -m mi_lib.experiments.ablation --out runs/ablation [--steps N] [--table 3|2|1] [--config NAME] [--set KEY=VALUE ...]``
 trains each row's preset with ``mi_lib.train`` (resumable: re-running continues unfinished rows; with the config's
 ``train.pose_stage_steps`` each row is the two-stage recipe), evaluates on the config's test split and prints a
 table shaped like the paper's, with the budget stated and the paper's rows beside. ``--shipped`` evaluates the
@@ -14,14 +14,14 @@ import argparse
 import sys
 from pathlib import Path
 
-from .checkpoint import load_model, shipped_checkpoint
-from .cli import description, user_errors
-from .config import resolve, unaugmented
-from .data.loader import make_dataset
-from .diagnose import diagnose
-from .evaluate import protocol_for, write_json
-from .train import train
-from .upper_bound import layout_prior
+from mi_lib.checkpoint import load_model, shipped_checkpoint
+from mi_lib.cli import description, user_errors
+from mi_lib.config.loading import resolve, unaugmented
+from mi_lib.data.loader import make_dataset
+from mi_lib.evaluate.diagnose import diagnose
+from mi_lib.evaluate.protocols import protocol_for, write_json
+from mi_lib.train.loop import train
+from mi_lib.experiments.upper_bound import layout_prior
 
 __all__ = ["ABLATION_ROWS", "TABLE1_LABELS", "run_ablation", "seed_models", "run_seeds", "evaluate_rows",
            "format_ablation", "paper_block", "shipped_name", "seed_run_dir", "pose_stage_shares", "ship_seeds", "main"]
@@ -41,7 +41,7 @@ def evaluate_rows(models: dict, cfg, eval_samples: int = 64, progress: bool = Fa
     """{preset: model} -> {preset: mean errors} on the test split, plus the two references a row must beat,
     "layout_prior" (the training split's mean relative depth map, one map for every image) and "constant_depth".
     Each model's row also holds ``input_dependence`` and, where the split has GT poses, ``rot_err_deg`` and
-    ``identity_rot_deg`` (the GT motion: the error of predicting none), from :func:`mi_lib.diagnose.diagnose`."""
+    ``identity_rot_deg`` (the GT motion: the error of predicting none), from :func:`mi_lib.evaluate.diagnose.diagnose`."""
     proto = protocol_for(cfg.data.name)
     prior = layout_prior(make_dataset(unaugmented(cfg), "train", depth=True), proto.min_depth, proto.max_depth)
     rows, rep = {}, None
@@ -84,7 +84,7 @@ def format_ablation(rows: dict, budget: str, table: int = 3, data: str = "synthe
 
 def paper_block(table: int) -> str:
     """The paper's rows of that table (:data:`mi_lib.data.registry.PAPER_TABLES`), in the same columns."""
-    from .data.registry import PAPER_TABLES
+    from mi_lib.data.registry import PAPER_TABLES
     key, caption = _PAPER[table]
     cols = ("abs_rel", "rmse", "a1", "a2", "a3")
     lines = [caption, f"{'':<32}{'':>8} {'AbsRel':>8}{'':>8}{'RMS':>8}{'d1':>8}{'d2':>8}{'d3':>8}"]
@@ -145,13 +145,13 @@ def seed_models(token: str, out_dir, steps: int = 0, width_preset: str = "tiny",
 def run_seeds(seeds, out_dir="runs/ablation", eval_rooms: int = 32, eval_frames: int = 10, pose_rooms: int = 4,
               pose_frames: int = 12, **kw) -> tuple[dict, dict]:
     """Every row for every seed token (:func:`seed_models`), each scored per room on the same ``eval_rooms`` test
-    rooms (:func:`mi_lib.ablation_stats.scoring_config`) and as odometry on the same ``pose_rooms`` test sequences
-    of ``pose_frames`` frames (:func:`mi_lib.evaluate.evaluate_poses`: ATE, RPE m, RPE deg per frame). Returns
+    rooms (:func:`mi_lib.experiments.statistics.scoring_config`) and as odometry on the same ``pose_rooms`` test sequences
+    of ``pose_frames`` frames (:func:`mi_lib.evaluate.protocols.evaluate_poses`: ATE, RPE m, RPE deg per frame). Returns
     ({preset: [{room: errors} per seed]} plus "constant_depth": [{room: errors}] (the reference, once),
     {preset: [pose errors per seed]}), both written to ``out_dir``/ablation_seeds.json ("per_room", "pose") with
     the seed tokens."""
-    from .ablation_stats import per_room, scoring_config
-    from .evaluate import evaluate_poses, synthetic_pose_sequences
+    from mi_lib.experiments.statistics import per_room, scoring_config
+    from mi_lib.evaluate.protocols import evaluate_poses, synthetic_pose_sequences
     stats: dict = {p: [] for p, _, _ in ABLATION_ROWS}
     pose: dict = {p: [] for p, _, _ in ABLATION_ROWS}
     for token in seeds:
@@ -180,7 +180,7 @@ def pose_stage_shares(out_dir, seeds, last: int = 10) -> dict:
     train rows (250 steps) of each seed's pose stage (``stage1/log.csv``; a "shipped" token: ``log_stage1.csv``
     beside that checkpoint), None where a seed has no such log. Near 0.5: the pose trap (no motion learned);
     with the motion learned it falls (0.15-0.25 on the walkthrough world)."""
-    from .training_log import train_log_series
+    from mi_lib.train.log import train_log_series
     out = {}
     for preset, _, _ in ABLATION_ROWS:
         out[preset] = []
@@ -201,7 +201,7 @@ def ship_seeds(out_dir, seeds, dst, command: str) -> Path:
     "shipped" tokens are skipped: their logs lie beside the shipped checkpoints. Every file is written atomically.
     Returns ``dst``. Raises FileNotFoundError naming the first missing file."""
     import shutil
-    from .data.io import atomic_path
+    from mi_lib.data.io import atomic_path
     files = [(Path(out_dir) / "ablation_seeds.json", Path(dst) / "ablation_seeds.json")]
     for token in seeds:
         if not token.isdigit():
@@ -225,7 +225,7 @@ def ship_seeds(out_dir, seeds, dst, command: str) -> Path:
 def _seeds_main(a: argparse.Namespace, argv_used) -> int:
     """``--seeds``: train (resumably) and score every seed, print the seed table, every seed's rotation error and
     pose-stage auto-mask share; with ``--ship``, copy the scores and logs (the command line ``argv_used`` beside)."""
-    from .ablation_stats import format_seed_table
+    from mi_lib.experiments.statistics import format_seed_table
     seeds = [s for s in a.seeds.split(",") if s]
     bad = [s for s in seeds if not (s == "shipped" or s.startswith("shipped:") or s.isdigit())]
     if bad:
@@ -243,13 +243,13 @@ def _seeds_main(a: argparse.Namespace, argv_used) -> int:
         for preset, vals in shares.items():
             print(f"{preset:<16}" + " / ".join("-" if v is None else f"{v:.2f}" for v in vals))
     if a.ship:
-        print(f"shipped to {ship_seeds(a.out, seeds, a.ship, 'python -m mi_lib.ablation ' + ' '.join(argv_used))}")
+        print(f"shipped to {ship_seeds(a.out, seeds, a.ship, 'python -m mi_lib.experiments.ablation ' + ' '.join(argv_used))}")
     return 0
 
 
 @user_errors
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m mi_lib.ablation", description=description(__doc__))
+    p = argparse.ArgumentParser(prog="python -m mi_lib.experiments.ablation", description=description(__doc__))
     p.add_argument("--out", default="runs/ablation")
     p.add_argument("--steps", type=int, default=0,
                    help="optimiser steps per preset, the shared budget (default: the config's train.max_steps)")
@@ -263,7 +263,7 @@ def main(argv=None) -> int:
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="config overrides for every row")
     p.add_argument("--seeds", default="", help="comma list of training seeds ('shipped' = the shipped checkpoints, "
                    "'shipped:handheld' those of mi_lib/checkpoints/handheld_<row>/): "
-                   "mean +- std over seeds and 95%% bootstrap intervals over test rooms (mi_lib.ablation_stats)")
+                   "mean +- std over seeds and 95%% bootstrap intervals over test rooms (mi_lib.experiments.statistics)")
     p.add_argument("--eval-rooms", type=int, default=32, help="with --seeds: test rooms scored (world seed 0)")
     p.add_argument("--eval-frames", type=int, default=10, help="with --seeds: frames rendered per test room")
     p.add_argument("--ship", default="", metavar="DIR", help="with --seeds: copy the scores (ablation_seeds.json) "

@@ -1,14 +1,14 @@
-"""The GPU check (``make gpu-check`` = ``python -m mi_lib.gpu_check``): the paper's configuration run end to end on a
+"""The GPU check (``make gpu-check`` = ``python -m mi_lib.experiments.gpu_check``): the paper's configuration run end to end on a
 CUDA device in ~5 minutes, printed as one table with the card's name.
 
 1. ``step fp32`` / ``step amp``: the faithful ``full`` training step (ResNet-18 at width 64, 256x320, batch 12,
-   frames 0/-1/+1, 4 scales, all losses, Adam; :func:`mi_lib.bench.time_train_step`) without and with
+   frames 0/-1/+1, 4 scales, all losses, Adam; :func:`mi_lib.experiments.bench.time_train_step`) without and with
    ``train.amp``, from the same weights: a few warm-up steps, then ~20 timed; images/s and
    ``torch.cuda.max_memory_allocated``. The AMP step's first loss must agree with float32's (``--amp-tol``).
-2. ``train``: ``mi_lib.train.train`` on the synthetic world at width 64 (random init: no weight file is needed),
+2. ``train``: ``mi_lib.train.loop.train`` on the synthetic world at width 64 (random init: no weight file is needed),
    a few hundred steps, stopped and resumed from its checkpoint part-way (the resume reads the checkpoint on the
    CPU and moves it to the device), with validation; images/s over the whole run, data loading included.
-3. ``eval``: ``mi_lib.evaluate.evaluate_depth_model`` of the trained model on the synthetic test split.
+3. ``eval``: ``mi_lib.evaluate.protocols.evaluate_depth_model`` of the trained model on the synthetic test split.
 
 It needs nothing outside the repository (no download). A failed check prints ``FAIL`` in the last column and
 exits 1. Without CUDA it prints one line and exits 3 (nothing checked). ``--device cpu --quick`` runs the same code
@@ -26,8 +26,8 @@ from dataclasses import dataclass, replace
 
 import torch
 
-from .bench import _peak_mb, _table, time_train_step
-from .config import resolve
+from mi_lib.experiments.bench import _peak_mb, _table, time_train_step
+from mi_lib.config.loading import resolve
 
 __all__ = ["Sizes", "FULL", "QUICK", "check_steps", "check_training", "check_evaluation", "run_checks", "report",
            "main"]
@@ -111,7 +111,7 @@ def _train_config(sizes: Sizes, device, out_dir: str, steps: int):
 def check_training(sizes: Sizes, device, out_dir: str):
     """Row ``train``: ``train`` for ``train_resume_at`` steps, then resumed to ``train_steps``. Passes when both
     parts finish with finite losses. Returns (row, trained model, config)."""
-    from .train import train
+    from mi_lib.train.loop import train
     _free(device)
     losses, t = [], time.perf_counter()
     s1 = train(_train_config(sizes, device, out_dir, sizes.train_resume_at), progress=False,
@@ -133,8 +133,8 @@ def check_training(sizes: Sizes, device, out_dir: str):
 
 def check_evaluation(model, cfg, sizes: Sizes, device) -> dict:
     """Row ``eval``: median-scaled depth errors of ``model`` on the synthetic test split; passes when finite."""
-    from .data.loader import make_dataset
-    from .evaluate import evaluate_depth_model, protocol_for
+    from mi_lib.data.loader import make_dataset
+    from mi_lib.evaluate.protocols import evaluate_depth_model, protocol_for
     _free(device)
     data = make_dataset(cfg, "test")
     t = time.perf_counter()
@@ -164,7 +164,7 @@ def _device_name(device) -> str:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m mi_lib.gpu_check",
+    p = argparse.ArgumentParser(prog="python -m mi_lib.experiments.gpu_check",
                                 description=" ".join(__doc__.split("\n\n")[0].split()))  # the first paragraph
     p.add_argument("--device", default="cuda", help="cuda (default) | cuda:N | cpu (with --quick only)")
     p.add_argument("--quick", action="store_true", help="tiny sizes: the same code path in seconds")
@@ -175,7 +175,7 @@ def main(argv=None) -> int:
     device = torch.device(a.device)
     if device.type == "cuda" and not torch.cuda.is_available():
         print(f"gpu-check: no CUDA device (torch {torch.__version__}, torch.cuda.is_available() is False): nothing "
-              f"checked (exit {NO_CUDA}); `python -m mi_lib.gpu_check --device cpu --quick` runs the same path tiny")
+              f"checked (exit {NO_CUDA}); `python -m mi_lib.experiments.gpu_check --device cpu --quick` runs the same path tiny")
         return NO_CUDA
     if device.type != "cuda" and not a.quick:
         print(f"error: --device {a.device} runs only with --quick (the full sizes are for a GPU)", file=sys.stderr)

@@ -13,7 +13,7 @@ comparison between rows is paired room by room:
     d_r = mean over seeds of AbsRel_B(room r) - mean over seeds of AbsRel_A(room r)
     bootstrap: draw R rooms with replacement, mean of d over the draw; repeat ``n_boot`` times; percentile interval.
 
-``python -m mi_lib.ablation --seeds 0,1,2 --eval-rooms 32`` trains (resumably) and prints the table; the
+``python -m mi_lib.experiments.ablation --seeds 0,1,2 --eval-rooms 32`` trains (resumably) and prints the table; the
 constant-depth reference (right scale per image, no structure) is scored on the same rooms as a row of its own.
 """
 from __future__ import annotations
@@ -22,7 +22,7 @@ import copy
 
 import numpy as np
 
-from .evaluate import evaluate_depth_model, per_scene_errors, protocol_for
+from mi_lib.evaluate.protocols import evaluate_depth_model, per_scene_errors, protocol_for
 
 __all__ = ["scoring_config", "per_room", "seed_summary", "bootstrap_diff", "room_means", "collapsed_seeds",
            "format_seed_table"]

@@ -1,6 +1,6 @@
 """Where a training run computes: the device (``train.device``), this process's rank under ``torchrun`` (one GPU
 per rank) and the precision of ``train.amp`` (float16 autocast + loss scaler on CUDA, bfloat16 on the CPU; depth,
-poses, warps and losses stay float32, mi_lib/model.py "Precision"). Used by mi_lib/train.py and mi_lib/bench.py.
+poses, warps and losses stay float32, mi_lib/model.py "Precision"). Used by mi_lib/train/loop.py and mi_lib/experiments/bench.py.
 """
 from __future__ import annotations
 

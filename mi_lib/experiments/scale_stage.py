@@ -4,7 +4,7 @@ step, not in the paper).
 Why a stage of its own. From one pair of views, (s x D, s x t) warps exactly like (D, t) (notebook 02): the
 photometric loss sees the ratio of depth to translation, never the metres. With a pose network whose translation is
 not metric nothing ties the depth to metres, and the global scale S of depth factorization (D = S x r, Eq. 9) has no
-signal: in the shipped ``full`` and ``df`` models S is one constant for every image (``mi_lib.scale_report``). The
+signal: in the shipped ``full`` and ``df`` models S is one constant for every image (``mi_lib.experiments.scale_report``). The
 stage gives the loss a metric anchor and trains only S:
 
 * the **GT relative poses** replace the pose network (``model.diagnostics.oracle_pose``: :func:`train_scale` passes
@@ -18,12 +18,12 @@ stage gives the loss a metric anchor and trains only S:
   dropout; Adam, a 10x decay for the last quarter of the steps.
 
 Per-image median scaling makes the evaluation blind to S (mi_lib.evaluate: the metrics of the model after the stage
-equal those before, up to the normalisation); ``mi_lib.scale_report`` and one dataset-level scale show what changed.
+equal those before, up to the normalisation); ``mi_lib.experiments.scale_report`` and one dataset-level scale show what changed.
 
 * :func:`stage_config` - the trained model's config with the stage's switches.
 * :func:`scale_model` - the model for the stage: the trained depth shape, frozen, and a fresh scale network.
 * :func:`train_scale` - the loop (Eq. 7's photometric and smoothness terms, no consistency term).
-* ``python -m mi_lib.scale_stage --shipped full --out runs/scale_full [--export mi_lib/checkpoints/full_metric]``.
+* ``python -m mi_lib.experiments.scale_stage --shipped full --out runs/scale_full [--export mi_lib/checkpoints/full_metric]``.
 """
 from __future__ import annotations
 
@@ -36,12 +36,13 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
-from .cli import user_errors
-from .config import Config, apply_overrides
+from mi_lib.cli import user_errors
+from mi_lib.config.schema import Config
+from mi_lib.config.loading import apply_overrides
 
 __all__ = ["STAGE_SWITCHES", "stage_config", "scale_model", "train_scale", "main"]
 
-#: the stage's model switches (module docstring; the flat spellings of :data:`mi_lib.config.LEGACY_KEYS`); the saved
+#: the stage's model switches (module docstring; the flat spellings of :data:`mi_lib.config.schema.LEGACY_KEYS`); the saved
 #: model keeps all but ``oracle_pose``
 STAGE_SWITCHES = {"model.oracle_pose": True, "model.rel_normalize": True, "model.scale_head": "log",
                   "model.scale_fc_act": "leaky", "model.scale_dropout": 0.0}
@@ -62,7 +63,7 @@ def scale_model(cfg: Config, trained) -> torch.nn.Module:
     pose network (unused by the stage: the GT poses replace it; kept so the result is the trained model with a new
     scale net), and a fresh scale network (the only trainable part). ``trained``: a model, or the name of a shipped one (loaded after
     the fresh model is built, so the fresh initialisation is the first draw after a seed)."""
-    from .checkpoint import build_model, load_pretrained
+    from mi_lib.checkpoint import build_model, load_pretrained
     if not cfg.model.depth_factorization:
         raise ValueError("the scale stage needs a model with depth factorization (preset df or full)")
     model = build_model(cfg)
@@ -82,15 +83,15 @@ def train_scale(model, cfg: Config, steps: int, lr: float = 1e-3, decay_at: floa
                 callback=None, progress: bool = True, desc: str = "scale stage", train_set=None,
                 seed: int | None = None) -> list[dict]:
     """Train ``model.scale_net`` alone for ``steps`` Adam steps on ``cfg``'s training split (the GT poses with
-    ``model.diagnostics.oracle_pose``, :func:`mi_lib.train_step.oracle_poses`), 10x lower lr from ``decay_at * steps``
+    ``model.diagnostics.oracle_pose``, :func:`mi_lib.train.step.oracle_poses`), 10x lower lr from ``decay_at * steps``
     (None: constant). Every ``log_every`` steps (and at the end) ``callback(step, model)`` is called (model in eval
     mode) and a row {"step", "loss", "photometric", "lr"} (the mean over the steps since the last row) is appended to
     the returned log.
     ``train_set``: the training dataset if already built (default: ``make_dataset(cfg, "train")``). ``seed``: the
     batch order's seed (default ``cfg.train.seed``, which also draws the synthetic rooms)."""
-    from . import losses
-    from .data.loader import EpochSampler, make_dataset, make_loader
-    from .train_step import oracle_poses
+    from mi_lib import losses
+    from mi_lib.data.loader import EpochSampler, make_dataset, make_loader
+    from mi_lib.train.step import oracle_poses
     opt = torch.optim.Adam(model.scale_net.parameters(), lr=lr)
     train_set = make_dataset(cfg, "train") if train_set is None else train_set
     weights = dict(frame_ids=cfg.model.frame_ids, scales=cfg.model.scales, tau=cfg.train.tau, gamma=0.0,
@@ -132,9 +133,9 @@ def _save_run(out: Path, model, cfg: Config, log: list[dict], command: str) -> P
     """``out``/last.pt (config without ``oracle_pose``: the pose network is the trained model's), log.csv,
     config.yaml, command.txt."""
     import yaml
-    from .checkpoint import save_checkpoint
-    from .config import config_to_dict
-    from .training_log import MetricsLog
+    from mi_lib.checkpoint import save_checkpoint
+    from mi_lib.config.loading import config_to_dict
+    from mi_lib.train.log import MetricsLog
     saved = apply_overrides(copy.deepcopy(cfg), {"model.diagnostics.oracle_pose": False})
     out.mkdir(parents=True, exist_ok=True)
     save_checkpoint(out / "last.pt", model, saved, step=log[-1]["step"] if log else 0)
@@ -148,7 +149,7 @@ def _save_run(out: Path, model, cfg: Config, log: list[dict], command: str) -> P
 
 @user_errors
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m mi_lib.scale_stage", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m mi_lib.experiments.scale_stage", description=__doc__.split("\n\n")[0])
     src = ap.add_mutually_exclusive_group()
     src.add_argument("--checkpoint", help="a trained df/full checkpoint (default: the shipped one named by --shipped)")
     src.add_argument("--shipped", default="full", help="shipped checkpoint name (df or full)")
@@ -161,8 +162,8 @@ def main(argv=None) -> int:
                     "stay the model's)")
     ap.add_argument("--export", default=None, help="also export a small shipped model into this folder")
     a = ap.parse_args(argv)
-    from .checkpoint import export_checkpoint, load_model, load_pretrained
-    from .train import seed_everything
+    from mi_lib.checkpoint import export_checkpoint, load_model, load_pretrained
+    from mi_lib.train.run import seed_everything
     if a.steps < 1 or not a.lr > 0 or any(v is not None and v < 1 for v in (a.rooms, a.frames)):
         raise ValueError(f"--steps, --lr, --rooms and --frames must be positive; got {a.steps}, {a.lr}, "
                          f"{a.rooms}, {a.frames}")
@@ -171,7 +172,7 @@ def main(argv=None) -> int:
     seed_everything(a.seed)
     model = scale_model(cfg, trained)
     log = train_scale(model, cfg, a.steps, lr=a.lr, seed=a.seed)
-    command = "python -m mi_lib.scale_stage " + " ".join(shlex.quote(x) for x in (argv or sys.argv[1:]))
+    command = "python -m mi_lib.experiments.scale_stage " + " ".join(shlex.quote(x) for x in (argv or sys.argv[1:]))
     last = _save_run(Path(a.out), model, cfg, log, command)
     print(f"scale stage: {a.steps} steps, final photometric {log[-1]['photometric']:.4f}; wrote {last}")
     if a.export:
