@@ -100,7 +100,7 @@ def test_the_ablation_table_carries_both_references_and_the_diagnostic_columns()
 
 def test_a_split_without_source_frames_gets_the_depth_diagnostics_only():
     """NYUv2's labelled test images have no neighbours and no poses: depth, dependence and sigmoid, no pose."""
-    from mi_lib.experiments.upper_bound import layout_prior
+    from mi_lib.evaluate.diagnose import layout_prior
     cfg = resolve("full,tiny", "demo_synthetic", ["data.val_scenes=1", "data.val_frames_per_scene=6"])
     test = make_dataset(cfg, "test")
 

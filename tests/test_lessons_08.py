@@ -15,6 +15,8 @@ from mi_lib.config.loading import resolve  # noqa: E402
 from mi_lib.data.synthetic.dataset import SyntheticDataset  # noqa: E402
 from mi_lib.evaluate.protocols import Protocol, evaluate_poses, protocol_for  # noqa: E402
 from mi_lib.lessons import n08_evaluation as L  # noqa: E402
+from mi_lib.evaluate.protocols import synthetic_pose_sequences  # noqa: E402
+from mi_lib.train.log import train_log_series  # noqa: E402
 from mi_lib.lessons.widgets import figure_widget  # noqa: E402
 
 OVER = {"data.height": 64, "data.width": 96}
@@ -81,7 +83,7 @@ def test_comparison(models, test_set):
 
 def test_pose_sequences_and_trajectories(models):
     cfg = resolve("full,tiny", None, OVER)
-    seqs = L.pose_sequences(cfg, num_scenes=1, frames=3)
+    seqs = synthetic_pose_sequences(cfg, num_scenes=1, frames=3)
     assert len(seqs) == 1 and len(seqs[0]) == 2 and ("T_gt", 1) in seqs[0][0]
     gt, pred = L.trajectories(models["full"], seqs[0])
     assert gt.shape == pred.shape == (3, 4, 4) and np.allclose(gt[0], np.eye(4))
@@ -94,7 +96,7 @@ def test_pose_sequences_and_trajectories(models):
     assert legend == ["ground truth", f"full (ATE {res['ate'] * 100:.1f} cm)"]  # the table's ATE
     _drawn(fig)
     _drawn(L.draw_trajectories(seqs[0], {}))
-    two = L.pose_sequences(cfg, num_scenes=2, frames=3)
+    two = synthetic_pose_sequences(cfg, num_scenes=2, frames=3)
     preds = {n: [L.trajectories(m, q)[1] for q in two] for n, m in models.items()}
     fig = L.draw_trajectories(two, preds, figsize=(8, 4))  # one panel per sequence, as evaluate_poses averages
     assert len(fig.axes) == 2 and fig.get_size_inches().tolist() == [8, 4]
@@ -115,7 +117,7 @@ def test_pose_sequences_use_the_configs_trajectory_parameters():
     not at the trajectory mode's default stride (2, twice the motion)."""
     def step(stride):
         cfg = resolve("full,tiny", None, {**OVER, "data.mode": "walkthrough", "data.extra": {"stride": stride}})
-        seq = L.pose_sequences(cfg, num_scenes=1, frames=4)[0]
+        seq = synthetic_pose_sequences(cfg, num_scenes=1, frames=4)[0]
         return np.mean([float(s[("T_gt", 1)][:3, 3].norm()) for s in seq])
     assert step(2) == pytest.approx(2 * step(1), rel=0.1)
 
@@ -134,14 +136,14 @@ def test_train_log_series(tmp_path):
     rows += [{"step": 75, "epoch": 0, "split": "train", "loss": 1.0, "automask_frac": 0.2},
              {"step": 100, "epoch": 0, "split": "train", "loss": 1.0, "automask_frac": 0.1}]
     _write_log(tmp_path / "log.csv", rows)
-    s = L.train_log_series(tmp_path / "log.csv", ("automask_frac", "loss"))
+    s = train_log_series(tmp_path / "log.csv", ("automask_frac", "loss"))
     assert s["step"].tolist() == [25, 50, 75, 100]
     assert s["automask_frac"].tolist() == [0.5, 0.5, 0.2, 0.1] and s["loss"].tolist() == [1.0] * 4
     with pytest.raises(ValueError, match="val_abs_rel"):
-        L.train_log_series(tmp_path / "log.csv", ("val_abs_rel",))  # a val column: not in the train rows
+        train_log_series(tmp_path / "log.csv", ("val_abs_rel",))  # a val column: not in the train rows
     _write_log(tmp_path / "val.csv", [{"step": 50, "split": "val", "val_abs_rel": 0.2}])
     with pytest.raises(ValueError, match="no train rows"):
-        L.train_log_series(tmp_path / "val.csv")
+        train_log_series(tmp_path / "val.csv")
     fig = L.draw_log_series({"a": s, "b": s}, dashed=("b",), ylabel="share", title="t", figsize=(6, 3))
     assert fig.get_size_inches().tolist() == [6, 3]
     assert [l.get_linestyle() for l in fig.axes[0].lines] == ["-", "--"]
@@ -152,7 +154,7 @@ def test_train_log_series(tmp_path):
 def test_train_log_series_reads_the_shipped_stage1_logs():
     from mi_lib.checkpoint import shipped_checkpoint
     for name in ("monodepth2", "full"):  # full's stage 1 was stopped at step 2250 and resumed from step 2000
-        s = L.train_log_series(shipped_checkpoint(name).parent / "log_stage1.csv")
+        s = train_log_series(shipped_checkpoint(name).parent / "log_stage1.csv")
         assert s["step"][-1] == 3000 and (np.diff(s["step"]) == 25).all()
         assert ((s["automask_frac"] >= 0) & (s["automask_frac"] <= 1)).all()
 

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from mi_lib.data import euroc, io, nyu, tum
+from mi_lib.data import quaternion
 from mi_lib.data.folder import FolderDataset
 from mi_lib.data.registry import get_dataset
 
@@ -250,7 +251,7 @@ def test_euroc_poses_rectification_and_resize(tmp_path):
     seq = euroc.load_sequence(tmp_path / "V1_01_easy")
     t = (stamps[2] - t0) * 1e-9
     p, q = body_pose(t)
-    T_WB = io.pose_matrix(p, q, "wxyz")[0]
+    T_WB = quaternion.pose_matrix(p, q, "wxyz")[0]
     assert np.allclose(seq.poses[2], T_WB @ calib["T_BS"], atol=1e-9)  # T_WC = T_WB @ T_BS, interpolated
     K_new, _ = cv2.getOptimalNewCameraMatrix(calib["K"], calib["dist"], (192, 128), 0.0, (192, 128))
     assert np.allclose(seq.K, K_new)
@@ -294,7 +295,7 @@ def test_euroc_gt_depth_projection(tmp_path):
     assert full[int(round(uv[1])), int(round(uv[0]))] == pytest.approx(2.0, abs=1e-3)  # mm PNG round trip
     traj = np.loadtxt(tmp_path / "V2_01_easy" / "poses_T_WC.txt")
     assert np.allclose(traj[0, 1:4], T_WC[:3, 3], atol=1e-8)
-    assert np.allclose(io.quat_to_matrix(traj[0, 4:]), T_WC[:3, :3], atol=1e-7)
+    assert np.allclose(quaternion.quat_to_matrix(traj[0, 4:]), T_WC[:3, :3], atol=1e-7)
 
 
 def test_euroc_bad_inputs(tmp_path):
@@ -445,12 +446,12 @@ def test_decoders_and_poses(tmp_path):
         io.read_rgb(tmp_path / "c.png")
     with pytest.raises(FileNotFoundError, match="nothere.png"):
         io.read_depth_png(tmp_path / "nothere.png", 1000)
-    R = io.quat_to_matrix([0, 0, np.sin(0.25), np.cos(0.25)])  # 0.5 rad about z
+    R = quaternion.quat_to_matrix([0, 0, np.sin(0.25), np.cos(0.25)])  # 0.5 rad about z
     assert np.allclose(R, [[np.cos(0.5), -np.sin(0.5), 0], [np.sin(0.5), np.cos(0.5), 0], [0, 0, 1]])
-    T, valid = io.interpolate_poses([0.5, 2.0], [0.0, 1.0], [[0, 0, 0], [2, 0, 0]],
+    T, valid = quaternion.interpolate_poses([0.5, 2.0], [0.0, 1.0], [[0, 0, 0], [2, 0, 0]],
                                     [[0, 0, 0, 1], [0, 0, np.sin(0.5), np.cos(0.5)]])
     assert valid.tolist() == [True, False] and np.allclose(T[0][:3, 3], [1, 0, 0])
-    assert np.allclose(T[0][:3, :3], io.quat_to_matrix([0, 0, np.sin(0.25), np.cos(0.25)]))  # slerp half-way
+    assert np.allclose(T[0][:3, :3], quaternion.quat_to_matrix([0, 0, np.sin(0.25), np.cos(0.25)]))  # slerp half-way
 
 
 # ------------------------------------------------------------------------------------------------------ downloader

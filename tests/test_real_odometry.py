@@ -8,7 +8,7 @@ import re
 import numpy as np
 import pytest
 
-from mi_lib.data import io
+from mi_lib.data import quaternion
 from mi_lib.data.samples import real_sample, shared_root
 from mi_lib.data.registry import PAPER_ROWS, PAPER_TABLES, get_protocol
 
@@ -22,7 +22,7 @@ def random_trajectory(n=40, seed=0):
     rng = np.random.default_rng(seed)
     t = np.cumsum(rng.normal(0, 0.05, (n, 3)), axis=0)
     q = rng.normal(0, 1, 4) + np.cumsum(rng.normal(0, 0.03, (n, 4)), axis=0)
-    return io.pose_matrix(t, q, "xyzw")
+    return quaternion.pose_matrix(t, q, "xyzw")
 
 
 def test_ate_rpe_match_evo():
@@ -34,7 +34,7 @@ def test_ate_rpe_match_evo():
     est = gt @ np.linalg.inv(noise[0]) @ noise  # gt perturbed by a random walk
     est[:, :3, 3] *= 0.7  # unknown monocular scale
     S = np.eye(4)
-    S[:3, :3] = io.quat_to_matrix([0.1, 0.2, 0.3, 0.9])
+    S[:3, :3] = quaternion.quat_to_matrix([0.1, 0.2, 0.3, 0.9])
     S[:3, 3] = [1, -2, 0.5]
     est = S @ est  # and another world frame
     stamps = np.arange(len(gt), dtype=float)

@@ -15,6 +15,7 @@ import pytest
 import torch
 
 from mi_lib.data import io, nyu
+from mi_lib.data import quaternion
 from mi_lib.data.common import make_sample
 from mi_lib.data.samples import real_sample
 from mi_lib.geometry import warp
@@ -59,7 +60,7 @@ def test_tum_fr1_xyz_loader_and_warp():
     ref = np.loadtxt(os.path.join(root, "associations.txt"), usecols=(0, 4, 5, 6, 7, 8, 9, 10))
     assert len(seq) == 16 and np.allclose(seq.extra["timestamps"], ref[:, 0])  # associate.py rule
     assert np.allclose(seq.poses[:, :3, 3], ref[:, 1:4], atol=1e-5)  # pose interpolated at the RGB time
-    assert np.allclose(seq.poses[:, :3, :3], io.quat_to_matrix(ref[:, 4:]), atol=1e-5)
+    assert np.allclose(seq.poses[:, :3, :3], quaternion.quat_to_matrix(ref[:, 4:]), atol=1e-5)
     d = np.stack([seq.depth_reader(f) for f in seq.depth])
     v = d[d > 0]
     assert np.allclose((v.min(), v.max(), np.median(v)), (0.71, 3.88, 1.02), atol=0.01)  # README, metres (/5000)
@@ -87,7 +88,7 @@ def test_nyu_slambook_dining_warp():
     root = sample_dir("nyu_raw_slambook2_dining")
     K = io.read_matrix_txt(os.path.join(root, "intrinsics.txt"))
     pv = np.loadtxt(os.path.join(root, "pose.txt"))
-    P = io.pose_matrix(pv[:, :3], pv[:, 3:], "xyzw")  # camera-to-world, quaternion x y z w
+    P = quaternion.pose_matrix(pv[:, :3], pv[:, 3:], "xyzw")  # camera-to-world, quaternion x y z w
     rows = []
     for a, b in ((1, 2), (3, 4), (4, 5), (1, 4), (2, 5)):
         depth = io.read_netpbm(os.path.join(root, "depth", f"{a}.pgm")).astype(np.float32) / 1000.0  # big-endian mm

@@ -22,7 +22,7 @@ from mi_lib.config.checks import check_config
 from mi_lib.config.loading import resolve
 from mi_lib.data.folder import FolderDataset
 from mi_lib.data.rgbd import RGBDDataset
-from mi_lib.data.sevenscenes import SYNTHETIC_INCOMPLETE
+from mi_lib.data.layout import SYNTHETIC_INCOMPLETE
 from mi_lib.train.loop import main as train_main
 
 SCRIPTS = Path(__file__).resolve().parent.parent / "data_scripts"

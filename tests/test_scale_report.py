@@ -11,7 +11,8 @@ import torch
 from mi_lib.config.loading import resolve
 from mi_lib.model import MonoIndoor
 from mi_lib.networks.scale_heads import DirectScaleHead, ProbabilisticScaleHead
-from mi_lib.experiments.scale_report import format_scale_report, head_health, scale_vs_room, spearman
+from mi_lib.evaluate.diagnose import scale_vs_room, spearman
+from mi_lib.experiments.scale_report import format_scale_report, head_health
 
 
 def _model(**over):

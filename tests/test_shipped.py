@@ -52,7 +52,7 @@ def test_full_metric_S_follows_unseen_rooms_where_full_does_not():
     depth and spans > 3x, and one dataset-level scale scores far better than full's; full's S is one constant."""
     from mi_lib.config.loading import unaugmented
     from mi_lib.data.loader import make_dataset
-    from mi_lib.experiments.scale_report import scale_vs_room
+    from mi_lib.evaluate.diagnose import scale_vs_room
     (metric, mcfg), (full, _) = load_pretrained("full_metric"), load_pretrained("full")
     test = make_dataset(unaugmented(mcfg), "test")
     m, f = (scale_vs_room(x, test, 0.1, 20.0, every=2, progress=False) for x in (metric, full))

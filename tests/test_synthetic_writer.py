@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from mi_lib.data.sevenscenes import SYNTHETIC_INCOMPLETE
+from mi_lib.data.layout import SYNTHETIC_INCOMPLETE
 from mi_lib.data.synthetic.dataset import SyntheticDataset
 from mi_lib.data.synthetic.writer import write_sequences
 from mi_lib.data.synthetic import raycast, render

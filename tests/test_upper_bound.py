@@ -5,7 +5,8 @@ import math
 import pytest
 import torch
 
-from mi_lib.experiments.upper_bound import layout_prior, main, silog_loss
+from mi_lib.evaluate.diagnose import layout_prior
+from mi_lib.experiments.upper_bound import main, silog_loss
 
 
 def _gt():

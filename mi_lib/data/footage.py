@@ -269,7 +269,7 @@ def footage_intrinsics(folder, spec, width: int, height: int) -> tuple[np.ndarra
     ``folder/camera-intrinsics.txt``, else :func:`assumed_intrinsics` (the source says so). ValueError when K does
     not fit the image size (:func:`mi_lib.data.io.check_intrinsics`)."""
     from mi_lib.data.io import check_intrinsics
-    from mi_lib.data.rgbd import INTRINSICS_FILE, find_intrinsics
+    from mi_lib.data.layout import INTRINSICS_FILE, find_intrinsics
     if spec is not None or os.path.isfile(os.path.join(folder, INTRINSICS_FILE)):
         K, source = find_intrinsics(folder, spec, root=folder)
     else:

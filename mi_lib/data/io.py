@@ -21,12 +21,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from mi_lib.data.quaternion import interpolate_poses, matrix_to_quat, pose_matrix, quat_to_matrix, slerp
 
 __all__ = ["read_rgb", "read_netpbm", "read_depth_png", "read_sun_depth", "read_matrix_txt", "parse_intrinsics",
-           "check_intrinsics", "quat_to_matrix", "matrix_to_quat", "pose_matrix", "slerp", "interpolate_poses",
-           "atomic_path", "write_png", "disk_full_named", "DISK_FULL_BYTES",
-           "write_text", "require_file", "require_dir", "check_writable"]
+           "check_intrinsics", "atomic_path", "write_png", "disk_full_named", "DISK_FULL_BYTES", "write_text",
+           "require_file", "require_dir", "check_writable"]
 
 
 def require_file(path, what: str = "file") -> str:

@@ -36,8 +36,8 @@ from mi_lib.data.sequence import Sequence, SequenceDataset
 
 __all__ = ["RGB_K", "RGB_DIST", "EDGE_CROP", "EDGE_REGION", "FULL_FRAME", "BIAN_CROP", "P2NET_CROP",
            "raw_depth_to_metres", "read_raw_depth", "parse_frame_name", "list_scene_frames", "undistort_rgb",
-           "check_region", "crop_region", "crop_intrinsics", "scene_base", "LabeledMat", "read_split_indices",
-           "TRAIN_LIST", "VAL_LIST", "read_list", "prepared_scenes", "held_out_scenes", "NYUDataset"]
+           "check_region", "crop_region", "crop_intrinsics", "scene_base", "TRAIN_LIST", "VAL_LIST", "read_list",
+           "prepared_scenes", "held_out_scenes", "NYUDataset"]
 
 RGB_K = np.array([[5.1885790117450188e+02, 0, 3.2558244941119034e+02],
                   [0, 5.1946961112127485e+02, 2.5373616633400465e+02], [0, 0, 1]], dtype=np.float64)

@@ -19,7 +19,9 @@ import re
 
 import numpy as np
 
+from mi_lib.data.image_files import check_frames
 from mi_lib.data.io import check_intrinsics, read_depth_png, read_netpbm
+from mi_lib.data.layout import INTRINSICS_FILE, check_not_partial, find_intrinsics, sequence_name
 from mi_lib.data.quaternion import pose_matrix
 from mi_lib.data.sequence import Sequence
 
@@ -82,8 +84,6 @@ def load_paired_sequence(path, intrinsics=None, depth_scale: float = 1000.0, req
     """One paired folder -> :class:`~mi_lib.data.sequence.Sequence` (colour paths in frame order, K (3, 3) at the
     stored size, depth paths or None per frame, poses or None), as :func:`mi_lib.data.rgbd.load_sequence` returns
     for the 7-Scenes layout. ``require_depth``: every frame needs one and the first is read now (16-bit check)."""
-    from mi_lib.data.image_files import check_frames
-    from mi_lib.data.rgbd import check_not_partial, find_intrinsics, sequence_name
     path = os.fspath(path)
     check_not_partial(path)
     cdir, ddir = colour_dir(path), os.path.join(path, DEPTH_DIR)
@@ -120,7 +120,6 @@ def load_paired_sequence(path, intrinsics=None, depth_scale: float = 1000.0, req
 
 def _intrinsics_file(path: str, intrinsics):
     """``intrinsics``, else the folder's ``intrinsics.txt`` when it has no ``camera-intrinsics.txt`` (slambook)."""
-    from mi_lib.data.rgbd import INTRINSICS_FILE
     own = os.path.join(path, "intrinsics.txt")
     if intrinsics is None and not os.path.isfile(os.path.join(path, INTRINSICS_FILE)) and os.path.isfile(own):
         return own

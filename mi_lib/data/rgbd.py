@@ -26,36 +26,18 @@ import re
 
 import numpy as np
 
-from mi_lib.data.image_files import check_frames, image_complete, image_size
-from mi_lib.data.io import check_intrinsics, parse_intrinsics, read_depth_png, read_matrix_txt, require_dir
+from mi_lib.data.image_files import check_frames
+from mi_lib.data.io import check_intrinsics, read_depth_png, read_matrix_txt, require_dir
+from mi_lib.data.layout import check_not_partial, check_not_unfinished, find_intrinsics, sequence_name
 from mi_lib.data.paired import is_paired_dir, load_paired_sequence
 from mi_lib.data.sequence import Sequence, SequenceDataset
 
-__all__ = ["DEPTH_SCALE", "INVALID_DEPTH", "INTRINSICS_FILE", "is_sequence_dir", "list_frames",
-           "find_sequence_dirs", "check_not_unfinished", "read_intrinsics_txt", "find_intrinsics", "image_size",
-           "image_complete", "check_frames", "load_sequence", "RGBDDataset"]
+__all__ = ["DEPTH_SCALE", "INVALID_DEPTH", "is_sequence_dir", "list_frames", "find_sequence_dirs", "load_sequence",
+           "RGBDDataset"]
 
 DEPTH_SCALE = 1000.0
 INVALID_DEPTH = (0, 65535)
-INTRINSICS_FILE = "camera-intrinsics.txt"
 _FRAME_RE = re.compile(r"^frame-(\d+)\.color\.(png|jpe?g)$", re.IGNORECASE)
-
-
-def check_not_partial(path) -> None:
-    """ValueError for a ``*.partial`` / ``*.old`` folder (an interrupted write)."""
-    base = os.path.basename(os.path.normpath(path))
-    if base.endswith(".partial") or base.endswith(".old"):
-        raise ValueError(f"{path} is a half-written sequence folder (an interrupted write); delete it and write the "
-                         f"sequences again")
-
-
-def check_not_unfinished(path) -> None:
-    """ValueError when ``path`` or its parent holds the synthetic writer's marker of an unfinished write (the message
-    of :func:`mi_lib.data.sevenscenes.check_not_incomplete`): its sequences may be partial or of two writes."""
-    from mi_lib.data.sevenscenes import check_not_incomplete  # sevenscenes imports this module
-    path = os.path.abspath(os.fspath(path))
-    check_not_incomplete(path)
-    check_not_incomplete(os.path.dirname(path))
 
 
 def is_sequence_dir(path) -> bool:
@@ -104,40 +86,6 @@ def find_sequence_dirs(root) -> list[str]:
     if not out:
         raise ValueError(f"{root}: no colour frames (frame-XXXXXX.color.png|jpg) in it or in its subfolders")
     return out
-
-
-def read_intrinsics_txt(path) -> np.ndarray:
-    """``camera-intrinsics.txt`` -> K (3, 3): a 3x3 matrix or the 4 numbers ``fx fy cx cy``."""
-    for shape in ((3, 3), (1, 4)):
-        try:
-            vals = read_matrix_txt(path, shape)
-        except ValueError:
-            continue
-        return vals if shape == (3, 3) else parse_intrinsics(vals[0])
-    raise ValueError(f"{path}: malformed intrinsics: expected a 3x3 matrix (9 numbers) or 'fx fy cx cy'")
-
-
-def find_intrinsics(seq_dir, intrinsics=None, root=None, default=None) -> tuple[np.ndarray, str]:
-    """(K (3, 3) at the stored size, where it came from). ``intrinsics``: a file, a 3x3 matrix, (fx, fy, cx, cy) or
-    "fx,fy,cx,cy"; else ``camera-intrinsics.txt`` of ``seq_dir``, its parent or a folder up to ``root``; else
-    ``default``; else ValueError."""
-    if intrinsics is not None:
-        if isinstance(intrinsics, (str, os.PathLike)) and os.path.isfile(intrinsics):
-            return read_intrinsics_txt(intrinsics), os.fspath(intrinsics)
-        return parse_intrinsics(intrinsics), f"intrinsics {intrinsics!r}"
-    seq = os.path.abspath(seq_dir)
-    folders = [seq, os.path.dirname(seq)]  # the folder and its parent (a 7-Scenes / 3DMatch scene folder)
-    top = os.path.abspath(root) if root is not None else None
-    while top and folders[-1] != top and os.path.commonpath([folders[-1], top]) == top:
-        folders.append(os.path.dirname(folders[-1]))
-    for folder in folders:
-        path = os.path.join(folder, INTRINSICS_FILE)
-        if os.path.isfile(path):
-            return read_intrinsics_txt(path), path
-    if default is not None:
-        return np.array(default, dtype=np.float64), "default intrinsics"
-    raise ValueError(f"{os.path.join(seq_dir, INTRINSICS_FILE)} not found (nor in a parent folder): give the "
-                     f"intrinsics (a 3x3 txt file or 'fx,fy,cx,cy') or write that file")
 
 
 def _require(seq_dir, stems, ext, files) -> None:
@@ -193,13 +141,6 @@ def load_sequence(seq_dir, intrinsics=None, depth_scale: float = DEPTH_SCALE, re
     return Sequence(name=sequence_name(seq_dir, root), rgb=rgb, K=K, poses=poses, depth=depth if any(depth) else None,
                     depth_reader=reader, extra={"frame_numbers": nums, "path": seq_dir, "size": (h, w),
                                                  "intrinsics_source": source})
-
-
-def sequence_name(seq_dir, root=None) -> str:
-    """A sequence's name: its path relative to ``root`` ("chess/seq-01"), or its folder name."""
-    if root is not None and os.path.abspath(seq_dir) != os.path.abspath(root):
-        return os.path.relpath(seq_dir, root).replace(os.sep, "/")
-    return os.path.basename(os.path.normpath(seq_dir))
 
 
 def _depth_frames(seq: Sequence) -> list[int]:

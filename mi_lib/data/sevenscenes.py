@@ -20,7 +20,6 @@ Samples follow ``mi_lib.data.common`` (built by ``make_sample``), plus "index" a
 from __future__ import annotations
 
 import glob
-import json
 import os
 import re
 
@@ -28,43 +27,18 @@ import numpy as np
 
 from mi_lib.data import rgbd
 from mi_lib.data.io import require_dir
-from mi_lib.data.rgbd import INVALID_DEPTH, check_not_partial, is_sequence_dir, list_frames
+from mi_lib.data.layout import SYNTHETIC_MANIFEST, check_not_incomplete, check_not_partial, read_manifest
+from mi_lib.data.rgbd import INVALID_DEPTH, is_sequence_dir
 from mi_lib.data.sequence import Sequence, SequenceDataset
 
-__all__ = ["SEVEN_SCENES_K", "SEVEN_SCENES_DEPTH_K", "DEPTH_SCALE", "INVALID_DEPTH", "list_frames", "split_sequences", "load_sequence",
-           "find_sequences", "read_frame_list", "SevenScenesDataset", "SYNTHETIC_MANIFEST", "SYNTHETIC_INCOMPLETE",
-           "check_not_incomplete", "read_manifest"]
+__all__ = ["SEVEN_SCENES_K", "SEVEN_SCENES_DEPTH_K", "DEPTH_SCALE", "split_sequences", "load_sequence",
+           "find_sequences", "read_frame_list", "SevenScenesDataset"]
 
 #: the colour camera (DSAC*, ACE: f = 525 for 7-Scenes' RGB images); 585 is the depth camera's
 SEVEN_SCENES_K = np.array([[525.0, 0.0, 320.0], [0.0, 525.0, 240.0], [0.0, 0.0, 1.0]])
 SEVEN_SCENES_DEPTH_K = np.array([[585.0, 0.0, 320.0], [0.0, 585.0, 240.0], [0.0, 0.0, 1.0]])
 DEPTH_SCALE = rgbd.DEPTH_SCALE
 _SPLIT_FILES = {"train": "TrainSplit.txt", "val": "ValSplit.txt", "test": "TestSplit.txt"}
-SYNTHETIC_MANIFEST = "synthetic.json"  # written last by mi_lib.data.synthetic.writer.write_sequences: the write is complete
-SYNTHETIC_INCOMPLETE = ".synthetic.incomplete.json"  # written first and removed last by it: a write in progress
-
-
-def check_not_incomplete(folder) -> None:
-    """ValueError when ``folder`` is a synthetic write that did not finish (``write_sequences`` was killed, or still
-    runs): its :data:`SYNTHETIC_INCOMPLETE` marker is there, so its sequences may be partial or of two writes."""
-    folder = os.fspath(folder)
-    if os.path.exists(os.path.join(folder, SYNTHETIC_INCOMPLETE)):
-        raise ValueError(f"{folder} is an incomplete synthetic write (interrupted or still running: "
-                         f"{SYNTHETIC_INCOMPLETE} is there); write it again with data_scripts/make_synthetic.py "
-                         f"--overwrite")
-
-
-def read_manifest(folder) -> dict | None:
-    """The :data:`SYNTHETIC_MANIFEST` of a synthetic write (``sequences``, ``mode``, ``height``, ``width``, ...), or
-    None for a folder without one (real 7-Scenes)."""
-    path = os.path.join(os.fspath(folder), SYNTHETIC_MANIFEST)
-    if not os.path.isfile(path):
-        return None
-    try:
-        with open(path) as fh:
-            return json.load(fh)
-    except (OSError, ValueError):
-        raise ValueError(f"{path} is not readable JSON; write the folder again with --overwrite") from None
 
 
 def _check_listed(root: str, seqs: list[str], manifest: dict) -> None:

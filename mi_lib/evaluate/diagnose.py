@@ -28,19 +28,109 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.nn.functional as F
+from tqdm.auto import tqdm
 
 from mi_lib import geometry, losses
 from mi_lib.checkpoint import load_model, shipped_checkpoint
 from mi_lib.cli import description, user_errors
 from mi_lib.config.loading import apply_overrides, unaugmented
 from mi_lib.data.loader import make_dataset
+from mi_lib.evaluate.metrics import average_errors, evaluate_depth
 from mi_lib.evaluate.protocols import evaluate_depth_model, protocol_for
 from mi_lib.model import gt_poses
-from mi_lib.experiments.scale_report import scale_vs_room
-from mi_lib.experiments.upper_bound import layout_prior
 
-__all__ = ["input_dependence", "sigmoid_use", "pose_errors", "photometric_ratio", "median_scaled", "diagnose",
+__all__ = ["LayoutPrior", "layout_prior", "spearman", "scale_vs_room", "input_dependence", "sigmoid_use", "pose_errors", "photometric_ratio", "median_scaled", "diagnose",
            "format_diagnosis", "main"]
+
+
+# ---- the references a prediction must beat, and S against the room
+class LayoutPrior(torch.nn.Module):
+    """A second trivial reference: one fixed relative-depth map for every image (the training set's layout).
+
+    ``predict_depth(images (B, 3, H, W)) -> (B, 1, H, W)``, the map resized to the images' size (bilinear). Under
+    median scaling it beats the constant only when the views share a layout (floor near at the bottom, ...).
+    """
+
+    def __init__(self, rel_depth: torch.Tensor):
+        super().__init__()
+        self.register_buffer("rel_depth", rel_depth.reshape(1, 1, *rel_depth.shape[-2:]))  # (1, 1, H, W)
+
+    @torch.no_grad()
+    def predict_depth(self, images: torch.Tensor) -> torch.Tensor:
+        m = torch.nn.functional.interpolate(self.rel_depth, images.shape[-2:], mode="bilinear", align_corners=False)
+        return m.to(images).expand(len(images), -1, -1, -1)
+
+
+def layout_prior(dataset, min_depth: float = 0.1, max_depth: float = 20.0, max_samples: int = 512) -> LayoutPrior:
+    """The per-pixel geometric mean of depth / median depth over up to ``max_samples`` items of ``dataset``
+    (spread over it; "depth_gt" (1, H, W) metres, pixels outside (min_depth, max_depth) left out)."""
+    n = len(dataset)
+    idx = range(n) if n <= max_samples else (torch.arange(max_samples) * n // max_samples).tolist()
+    logsum, count = None, None
+    for i in idx:
+        gt = dataset[i]["depth_gt"][0]  # (H, W) metres
+        ok = (gt > min_depth) & (gt < max_depth)
+        if not ok.any():
+            continue
+        e = torch.where(ok, (gt.clamp_min(min_depth) / gt[ok].median()).log(), torch.zeros_like(gt))  # (H, W)
+        logsum = e if logsum is None else logsum + e
+        count = ok.float() if count is None else count + ok.float()
+    if logsum is None:
+        raise ValueError("layout_prior: the dataset has no valid ground-truth depth")
+    return LayoutPrior((logsum / count.clamp_min(1)).exp())  # pixels never valid: relative depth 1
+
+
+def spearman(a, b) -> float:
+    """Spearman rank correlation of two 1-D sequences (average ranks for ties); nan for fewer than 2 values or a
+    constant input."""
+    from scipy.stats import spearmanr
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    if len(a) < 2 or np.ptp(a) == 0 or np.ptp(b) == 0:
+        return float("nan")
+    return float(spearmanr(a, b).statistic)
+
+
+@torch.no_grad()
+def scale_vs_room(model, dataset, min_depth: float = 0.1, max_depth: float = 20.0, max_samples: int = 0,
+                  batch_size: int = 8, progress: bool = True, every: int = 1) -> dict:
+    """S against the room on ``dataset`` (samples with ("color", 0, 0) and "depth_gt", metres), every ``every``-th
+    item (up to ``max_samples`` of them, 0 = all).
+
+    Returns {"S" (N,) metres or None without a scale net, "gt_median" (N,) metres, "ratios" (N,) per-image
+    median-scaling ratios, "spearman" S vs GT median, "span" max(S)/min(S), "consistency" std(log ratios),
+    "global_ratio" median of the ratios, "per_image" errors with per-image median scaling, "global" errors with
+    the one global ratio, "n"}.
+    """
+    model = model.eval()
+    idx = list(range(0, len(dataset), max(1, int(every))))
+    idx = idx if max_samples <= 0 else idx[:max_samples]
+    S, med, ratios, preds, gts = [], [], [], [], []
+    for start in tqdm(range(0, len(idx), batch_size), desc="scale report", disable=not progress, leave=False):
+        samples = [dataset[i] for i in idx[start:start + batch_size]]
+        img = torch.stack([s[("color", 0, 0)] for s in samples])  # (b, 3, H, W)
+        out = model.depth_forward(img)
+        depth = out[("depth", 0, 0)]  # (b, 1, H, W) metres
+        if "scale" in out:
+            S.extend(out["scale"][:, 0].tolist())
+        for s, p in zip(samples, depth):
+            gt = s.get("depth_gt_full", s["depth_gt"])[0]  # (H0, W0)
+            p = F.interpolate(p[None], gt.shape, mode="bilinear", align_corners=False)[0, 0]
+            valid = (gt > min_depth) & (gt < max_depth)
+            med.append(float(gt[valid].median()))
+            ratios.append(evaluate_depth(gt, p, min_depth, max_depth, None, True)[1])
+            preds.append(p), gts.append(gt)
+    if not gts:
+        raise ValueError("the dataset has no samples with ground-truth depth")
+    ratios = np.asarray(ratios)
+    g = float(np.median(ratios))
+    per_image = average_errors([evaluate_depth(t, p, min_depth, max_depth, None, True)[0] for p, t in zip(preds, gts)])
+    glob = average_errors([evaluate_depth(t, p * g, min_depth, max_depth, None, False)[0] for p, t in zip(preds, gts)])
+    S = np.asarray(S) if S else None
+    return {"S": S, "gt_median": np.asarray(med), "ratios": ratios, "n": len(gts),
+            "spearman": spearman(S, med) if S is not None else float("nan"),
+            "span": float(S.max() / max(S.min(), 1e-9)) if S is not None else float("nan"),
+            "consistency": float(np.std(np.log(ratios))), "global_ratio": g, "per_image": per_image, "global": glob}
 
 
 def _batches(dataset, n: int, batch_size: int = 8):

@@ -21,7 +21,7 @@ from mi_lib.data.loader import make_dataset
 from mi_lib.evaluate.diagnose import diagnose
 from mi_lib.evaluate.protocols import protocol_for, write_json
 from mi_lib.train.loop import train
-from mi_lib.experiments.upper_bound import layout_prior
+from mi_lib.evaluate.diagnose import layout_prior
 
 __all__ = ["ABLATION_ROWS", "TABLE1_LABELS", "run_ablation", "seed_models", "run_seeds", "evaluate_rows",
            "format_ablation", "paper_block", "shipped_name", "seed_run_dir", "pose_stage_shares", "ship_seeds", "main"]

@@ -19,67 +19,12 @@ from __future__ import annotations
 import argparse
 import sys
 
-import numpy as np
 import torch
-import torch.nn.functional as F
-from tqdm.auto import tqdm
 
 from mi_lib.cli import user_errors
-from mi_lib.evaluate.metrics import average_errors, evaluate_depth
+from mi_lib.evaluate.diagnose import scale_vs_room
 
-__all__ = ["spearman", "scale_vs_room", "head_health", "format_scale_report", "main"]
-
-
-def spearman(a, b) -> float:
-    """Spearman rank correlation of two 1-D sequences (average ranks for ties); nan for fewer than 2 values or a
-    constant input."""
-    from scipy.stats import spearmanr
-    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
-    if len(a) < 2 or np.ptp(a) == 0 or np.ptp(b) == 0:
-        return float("nan")
-    return float(spearmanr(a, b).statistic)
-
-
-@torch.no_grad()
-def scale_vs_room(model, dataset, min_depth: float = 0.1, max_depth: float = 20.0, max_samples: int = 0,
-                  batch_size: int = 8, progress: bool = True, every: int = 1) -> dict:
-    """S against the room on ``dataset`` (samples with ("color", 0, 0) and "depth_gt", metres), every ``every``-th
-    item (up to ``max_samples`` of them, 0 = all).
-
-    Returns {"S" (N,) metres or None without a scale net, "gt_median" (N,) metres, "ratios" (N,) per-image
-    median-scaling ratios, "spearman" S vs GT median, "span" max(S)/min(S), "consistency" std(log ratios),
-    "global_ratio" median of the ratios, "per_image" errors with per-image median scaling, "global" errors with
-    the one global ratio, "n"}.
-    """
-    model = model.eval()
-    idx = list(range(0, len(dataset), max(1, int(every))))
-    idx = idx if max_samples <= 0 else idx[:max_samples]
-    S, med, ratios, preds, gts = [], [], [], [], []
-    for start in tqdm(range(0, len(idx), batch_size), desc="scale report", disable=not progress, leave=False):
-        samples = [dataset[i] for i in idx[start:start + batch_size]]
-        img = torch.stack([s[("color", 0, 0)] for s in samples])  # (b, 3, H, W)
-        out = model.depth_forward(img)
-        depth = out[("depth", 0, 0)]  # (b, 1, H, W) metres
-        if "scale" in out:
-            S.extend(out["scale"][:, 0].tolist())
-        for s, p in zip(samples, depth):
-            gt = s.get("depth_gt_full", s["depth_gt"])[0]  # (H0, W0)
-            p = F.interpolate(p[None], gt.shape, mode="bilinear", align_corners=False)[0, 0]
-            valid = (gt > min_depth) & (gt < max_depth)
-            med.append(float(gt[valid].median()))
-            ratios.append(evaluate_depth(gt, p, min_depth, max_depth, None, True)[1])
-            preds.append(p), gts.append(gt)
-    if not gts:
-        raise ValueError("the dataset has no samples with ground-truth depth")
-    ratios = np.asarray(ratios)
-    g = float(np.median(ratios))
-    per_image = average_errors([evaluate_depth(t, p, min_depth, max_depth, None, True)[0] for p, t in zip(preds, gts)])
-    glob = average_errors([evaluate_depth(t, p * g, min_depth, max_depth, None, False)[0] for p, t in zip(preds, gts)])
-    S = np.asarray(S) if S else None
-    return {"S": S, "gt_median": np.asarray(med), "ratios": ratios, "n": len(gts),
-            "spearman": spearman(S, med) if S is not None else float("nan"),
-            "span": float(S.max() / max(S.min(), 1e-9)) if S is not None else float("nan"),
-            "consistency": float(np.std(np.log(ratios))), "global_ratio": g, "per_image": per_image, "global": glob}
+__all__ = ["head_health", "format_scale_report", "main"]
 
 
 def _fc_layers(trunk):

@@ -24,9 +24,10 @@ from mi_lib.cli import description, user_errors
 from mi_lib.config.loading import resolve, unaugmented
 from mi_lib.data.loader import EpochSampler, make_dataset, make_loader
 from mi_lib.evaluate.protocols import evaluate_depth_model, format_table, protocol_for, write_json
+from mi_lib.evaluate.diagnose import layout_prior
 from mi_lib.train.run import seed_everything
 
-__all__ = ["silog_loss", "train_supervised", "LayoutPrior", "layout_prior", "main"]
+__all__ = ["silog_loss", "train_supervised", "main"]
 
 
 def silog_loss(pred: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor, lam: float = 0.85) -> torch.Tensor:
@@ -83,41 +84,6 @@ def train_supervised(cfg, steps: int, lr: float | None = None, progress: bool = 
     bar.close()
     return model.eval()
 
-
-class LayoutPrior(torch.nn.Module):
-    """A second trivial reference: one fixed relative-depth map for every image (the training set's layout).
-
-    ``predict_depth(images (B, 3, H, W)) -> (B, 1, H, W)``, the map resized to the images' size (bilinear). Under
-    median scaling it beats the constant only when the views share a layout (floor near at the bottom, ...).
-    """
-
-    def __init__(self, rel_depth: torch.Tensor):
-        super().__init__()
-        self.register_buffer("rel_depth", rel_depth.reshape(1, 1, *rel_depth.shape[-2:]))  # (1, 1, H, W)
-
-    @torch.no_grad()
-    def predict_depth(self, images: torch.Tensor) -> torch.Tensor:
-        m = torch.nn.functional.interpolate(self.rel_depth, images.shape[-2:], mode="bilinear", align_corners=False)
-        return m.to(images).expand(len(images), -1, -1, -1)
-
-
-def layout_prior(dataset, min_depth: float = 0.1, max_depth: float = 20.0, max_samples: int = 512) -> LayoutPrior:
-    """The per-pixel geometric mean of depth / median depth over up to ``max_samples`` items of ``dataset``
-    (spread over it; "depth_gt" (1, H, W) metres, pixels outside (min_depth, max_depth) left out)."""
-    n = len(dataset)
-    idx = range(n) if n <= max_samples else (torch.arange(max_samples) * n // max_samples).tolist()
-    logsum, count = None, None
-    for i in idx:
-        gt = dataset[i]["depth_gt"][0]  # (H, W) metres
-        ok = (gt > min_depth) & (gt < max_depth)
-        if not ok.any():
-            continue
-        e = torch.where(ok, (gt.clamp_min(min_depth) / gt[ok].median()).log(), torch.zeros_like(gt))  # (H, W)
-        logsum = e if logsum is None else logsum + e
-        count = ok.float() if count is None else count + ok.float()
-    if logsum is None:
-        raise ValueError("layout_prior: the dataset has no valid ground-truth depth")
-    return LayoutPrior((logsum / count.clamp_min(1)).exp())  # pixels never valid: relative depth 1
 
 
 @user_errors

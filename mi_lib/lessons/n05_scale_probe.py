@@ -108,7 +108,7 @@ def draw_scale_probe(res: dict, shipped_S=None, shipped_gt=None, figsize=(12, 3.
 
 def draw_scale_vs_room(reports: dict, figsize=(11, 3.8)):
     """Left: predicted S against each test image's GT median depth, one colour per model (``reports``: {name:
-    :func:`mi_lib.experiments.scale_report.scale_vs_room` result}). Right: the per-image median-scaling ratios (GT median over
+    :func:`mi_lib.evaluate.diagnose.scale_vs_room` result}). Right: the per-image median-scaling ratios (GT median over
     predicted median; one value for all images = a metric model), log scale."""
     import matplotlib.pyplot as plt
     fig, (ax, bx) = plt.subplots(1, 2, figsize=figsize)

@@ -26,14 +26,11 @@ import torch.nn.functional as F
 
 from mi_lib.evaluate.metrics import (compute_ate, compute_depth_errors, evaluate_depth, median_scale,
                                      relative_poses_to_trajectory, umeyama_alignment)
-from mi_lib.evaluate.protocols import synthetic_pose_sequences as pose_sequences
-from mi_lib.train.log import train_log_series
 from mi_lib.evaluate.figures import colorize_depth, to_hwc
 from mi_lib.lessons.common import image_array, sample_pair
 
 __all__ = ["median_scaling_example", "draw_median_scaling", "predict_scaled", "draw_comparison", "versus_constant",
-           "pose_sequences", "trajectories", "draw_trajectories", "train_log_series", "draw_log_series",
-           "draw_intervals"]
+           "trajectories", "draw_trajectories", "draw_log_series", "draw_intervals"]
 
 
 # ------------------------------------------------------------------------------------------- median scaling

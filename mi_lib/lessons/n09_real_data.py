@@ -18,11 +18,9 @@ import os
 import numpy as np
 
 from mi_lib.data.common import make_sample
-from mi_lib.lessons.n08_evaluation import versus_constant
 
-__all__ = ["protocol_table", "experiment_table", "seven_scenes_table", "real_sources", "tum_pair",
-           "draw_gt_warp", "draw_real_prediction", "versus_constant", "REAL_SOURCES",
-           "draw_point_clouds", "draw_depth_maps", "motion_table"]
+__all__ = ["protocol_table", "experiment_table", "seven_scenes_table", "real_sources", "tum_pair", "draw_gt_warp",
+           "draw_real_prediction", "REAL_SOURCES", "draw_point_clouds", "draw_depth_maps", "motion_table"]
 
 #: sample folders of real frames beside the project (shared/data/real; development and CI only), with what they hold
 REAL_SOURCES = {"tum_fr1_xyz": "TUM RGB-D freiburg1_xyz, 16 frames, Kinect depth + mocap poses",

@@ -22,10 +22,9 @@ import numpy as np
 import torch
 
 from mi_lib.config.loading import resolve
-from mi_lib.model import gt_poses  # re-exported: notebook 10 calls L.gt_poses
 
-__all__ = ["STORED", "SMALL_WORLD", "small_config", "batch_of", "gt_poses", "draw_free_depth", "basin_ratio",
-           "draw_scale_curves", "draw_runs"]
+__all__ = ["STORED", "SMALL_WORLD", "small_config", "batch_of", "draw_free_depth", "basin_ratio", "draw_scale_curves",
+           "draw_runs"]
 
 # measured numbers of mi_lib/checkpoints/README.md (what the notebook reproduces small)
 STORED = {

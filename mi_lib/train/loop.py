@@ -32,17 +32,15 @@ from mi_lib.config.schema import Config
 from mi_lib.config.checks import check_config
 from mi_lib.config.loading import resolve
 from mi_lib.data.loader import make_loader, to_device
-from mi_lib.train.device import amp_context, amp_dtype, amp_scaler, dist_info, pick_device
+from mi_lib.train.device import dist_info
 from mi_lib.train.run_files import check_weights, clean_temp_files, last_good_text, save_good
 from mi_lib.train.runlock import run_lock
-from mi_lib.train.schedule import lr_at, warmup_factor
-from mi_lib.train.run import Run, seed_everything, setup
+from mi_lib.train.run import Run, setup
 from mi_lib.train.step import LOSS_TERMS, train_step
 from mi_lib.losses import NonFiniteLoss
 from mi_lib.evaluate.protocols import validate
 
-__all__ = ["train", "main", "train_step", "lr_at", "warmup_factor", "seed_everything", "pick_device", "amp_dtype",
-           "amp_context", "amp_scaler", "LOSS_TERMS", "NonFiniteLoss", "pose_stage_config"]
+__all__ = ["train", "main", "pose_stage_config"]
 
 
 

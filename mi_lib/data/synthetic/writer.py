@@ -32,7 +32,7 @@ import numpy as np
 
 from mi_lib.data.common import check_resolution
 from mi_lib.data.io import write_text
-from mi_lib.data.sevenscenes import SYNTHETIC_INCOMPLETE, SYNTHETIC_MANIFEST
+from mi_lib.data.layout import SYNTHETIC_INCOMPLETE, SYNTHETIC_MANIFEST
 from mi_lib.data.synthetic.dataset import SyntheticDataset
 from mi_lib.data.synthetic.render import limit_cpu_threads
 from mi_lib.data.synthetic.scene import SPLITS
