@@ -13,6 +13,7 @@ import torch
 from mi_lib.config.schema import Config
 from mi_lib.config.loading import config_from_dict, config_to_dict
 from mi_lib.data.io import disk_full_named
+from mi_lib.model import MonoIndoor
 
 __all__ = ["atomic_save", "save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state", "build_model",
            "load_model", "shipped_checkpoint", "load_pretrained", "export_checkpoint", "CheckpointError",
@@ -195,7 +196,6 @@ def load_pose_state(model, state: dict, path="checkpoint") -> None:
 def build_model(config: Config, load_imagenet: bool | None = None):
     """``MonoIndoor(config.model)``. ``load_imagenet=False``: skip the ImageNet file of ``model.pretrained`` (for a
     model whose weights a checkpoint replaces at once: evaluating, resuming, fine-tuning)."""
-    from mi_lib.model import MonoIndoor
     return MonoIndoor(config.model, load_imagenet=load_imagenet)
 
 

@@ -25,6 +25,9 @@ from typing import Callable, Sequence
 import cv2
 import numpy as np
 from tqdm.auto import tqdm
+from mi_lib.data.io import check_intrinsics
+from mi_lib.data.layout import find_intrinsics, INTRINSICS_FILE
+from mi_lib.geometry import rotation_angle_deg as angle
 
 __all__ = ["GAPS", "PARALLAX_TARGET_PX", "PARALLAX_FLOOR_PX", "TOO_LITTLE_TRANSLATION",
            "FOV_DEG", "track_points", "rotation_angle_deg", "pair_motion", "measure_motion", "choose_gap",
@@ -90,7 +93,6 @@ def track_points(gray0: np.ndarray, gray1: np.ndarray, max_corners: int = 400,
 
 def rotation_angle_deg(R: np.ndarray) -> float:
     """Angle of a (3, 3) rotation matrix, degrees (:func:`mi_lib.geometry.rotation_angle_deg`)."""
-    from mi_lib.geometry import rotation_angle_deg as angle
     return float(angle(R))
 
 
@@ -268,8 +270,6 @@ def footage_intrinsics(folder, spec, width: int, height: int) -> tuple[np.ndarra
     """(K (3, 3) at (width, height), its source): ``spec`` ("fx,fy,cx,cy" or a txt file), else
     ``folder/camera-intrinsics.txt``, else :func:`assumed_intrinsics` (the source says so). ValueError when K does
     not fit the image size (:func:`mi_lib.data.io.check_intrinsics`)."""
-    from mi_lib.data.io import check_intrinsics
-    from mi_lib.data.layout import INTRINSICS_FILE, find_intrinsics
     if spec is not None or os.path.isfile(os.path.join(folder, INTRINSICS_FILE)):
         K, source = find_intrinsics(folder, spec, root=folder)
     else:

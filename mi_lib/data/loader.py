@@ -10,6 +10,7 @@ import random
 import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
+from mi_lib.data.registry import get_dataset
 
 __all__ = ["make_dataset", "dataset_kwargs", "EpochSampler", "SeededView", "make_loader", "to_device"]
 
@@ -25,7 +26,6 @@ def make_dataset(cfg, split: str, depth: bool | None = None, protocol=None):
     (:func:`mi_lib.data.registry.get_protocol`) whose ``input_crop`` region the dataset must feed (NYUv2's test
     images); None keeps the dataset's default, which is the default protocol's.
     """
-    from mi_lib.data.registry import get_dataset
     return get_dataset(cfg.data.name, root=cfg.data.root or None, split=split, height=cfg.data.height,
                        width=cfg.data.width, frame_ids=tuple(cfg.model.frame_ids),
                        **dataset_kwargs(cfg, split, depth, protocol))

@@ -36,8 +36,14 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, replace
 
-from mi_lib.data.nyu import BIAN_CROP, EDGE_REGION, FULL_FRAME, P2NET_CROP, check_region
+from mi_lib.data.nyu import BIAN_CROP, check_region, EDGE_REGION, FULL_FRAME, NYUDataset, P2NET_CROP
 from mi_lib.data.samples import resolve_root
+from mi_lib.data.euroc import EurocDataset
+from mi_lib.data.folder import FolderDataset
+from mi_lib.data.rgbd import is_sequence_dir, RGBDDataset
+from mi_lib.data.sevenscenes import SevenScenesDataset, split_sequences
+from mi_lib.data.synthetic.dataset import SyntheticDataset
+from mi_lib.data.tum import TUMDataset
 
 __all__ = ["DATASETS", "EvalProtocol", "scale_crop", "crop_within", "get_protocol", "get_dataset", "default_root",
            "NYU_CROPS", "NYU_INPUT_CROPS", "PAPER_ROWS", "PAPER_TABLES"]
@@ -159,17 +165,14 @@ def get_dataset(name: str, root=None, split: str = "train", height: int | None =
     height, width = height or h0, width or w0
     root = resolve_root(root)  # "embedded:<name>" -> the clip shipped in the package
     if name == "synthetic":
-        from mi_lib.data.synthetic.dataset import SyntheticDataset
         return SyntheticDataset(split=split, height=height, width=width, frame_ids=frame_ids or (0, -1, 1), **kw)
     if name == "folder":
         if root is None:
             raise ValueError("--data folder needs --root (a video file or an image folder) and intrinsics")
-        from mi_lib.data.folder import FolderDataset
         return FolderDataset(root, kw.pop("intrinsics", None), height, width, frame_ids or (0, -1, 1), **kw)
     if name == "rgbd":  # val stays val: like test, but a sequence without usable depth is no error (rgbd.py)
         if root is None:
             raise ValueError("--data rgbd needs --root (an RGB-D sequence folder or a tree of them)")
-        from mi_lib.data.rgbd import RGBDDataset
         if split != "train":
             kw.setdefault("full_res_gt", True)
         return RGBDDataset(root, split, height, width, (frame_ids or (0, -1, 1)) if split == "train" else (0,), **kw)
@@ -181,13 +184,10 @@ def get_dataset(name: str, root=None, split: str = "train", height: int | None =
     if split == "test":
         frame_ids = (0,)
     if name == "nyu":
-        from mi_lib.data.nyu import NYUDataset
         return NYUDataset(root, split, height, width, frame_ids, **kw)
     if name == "euroc":
-        from mi_lib.data.euroc import EurocDataset
         return EurocDataset(root, split, height, width, None if split == "odometry" else frame_ids, **kw)
     if name == "tum":
-        from mi_lib.data.tum import TUMDataset
         return TUMDataset(root, split, height, width, frame_ids or (0, -1, 1), **kw)
     return _seven_scenes(root, split, height, width, frame_ids or (0, -1, 1), **kw)
 
@@ -199,7 +199,6 @@ def _seven_scenes(root, split, height, width, frame_ids, scenes=None, test_every
     """All prepared 7-Scenes scenes (or ``scenes``) under ``root``: the official TrainSplit / TestSplit sequences
     (read by mi_lib.data.sevenscenes); test keeps frames whose number is a multiple of ``test_every`` (one in 30).
     The sample's "scene" is "<scene>/seq-XX"."""
-    from mi_lib.data.sevenscenes import SevenScenesDataset, split_sequences
     if not os.path.isdir(root):
         raise FileNotFoundError(f"7-Scenes root not found: {root} (run data_scripts/prepare_7scenes.py)")
     if scenes is None:
@@ -224,7 +223,6 @@ def _seven_scenes(root, split, height, width, frame_ids, scenes=None, test_every
 
 def _refuse_bare_sequence(root) -> None:
     """ValueError pointing to ``--data rgbd`` when ``root`` (or a subfolder) is an RGB-D sequence folder."""
-    from mi_lib.data.rgbd import is_sequence_dir
     if is_sequence_dir(root) or any(is_sequence_dir(os.path.join(root, d)) for d in os.listdir(root)):
         raise ValueError(f"{root}: an RGB-D sequence (frame-XXXXXX.color.png ...) but no 7-Scenes scene folder "
                          f"({', '.join(SEVEN_SCENES)}); for your own sequence use --data rgbd --root {root}")

@@ -19,6 +19,8 @@ from typing import Callable
 import numpy as np
 
 from mi_lib.geometry import rotation_angle_deg
+from mi_lib.data.sequence import SequenceDataset
+from mi_lib.data.synthetic.dataset import SyntheticDataset
 
 __all__ = ["SeqView", "sequences_of", "relative_motion", "pair_pixel_motion", "rotation_stats", "depth_range_stats",
            "parallax_stats", "summarize", "format_summary"]
@@ -39,8 +41,6 @@ class SeqView:
 
 def sequences_of(source) -> list[SeqView]:
     """A SyntheticDataset, a SequenceDataset, a SeqView or a list of SeqView -> list of :class:`SeqView`."""
-    from mi_lib.data.sequence import SequenceDataset
-    from mi_lib.data.synthetic.dataset import SyntheticDataset
     if isinstance(source, SeqView):
         return [source]
     if isinstance(source, SyntheticDataset):

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from mi_lib.data.io import atomic_path
+from mi_lib.geometry import backproject, invert_pose, to_4x4
 
 __all__ = ["keyframes", "fuse_keyframes", "write_ply", "read_ply"]
 
@@ -32,7 +34,6 @@ def fuse_keyframes(model, images: list, K: np.ndarray, device="cpu", max_depth_p
     """Images (h, w, 3) uint8 RGB at the network size, K (3, 3) at that size -> (xyz (P, 3) float32 metres in the
     first keyframe's camera frame, rgb (P, 3) uint8). Points beyond each frame's ``max_depth_pct`` percentile of
     depth (the far, least reliable ones) are dropped."""
-    from mi_lib.geometry import backproject, invert_pose, to_4x4
     model = model.to(device).eval()
     K4 = to_4x4(torch.as_tensor(K, dtype=torch.float32)[None]).to(device)
     inv_K = torch.linalg.inv(K4)
@@ -56,7 +57,6 @@ def fuse_keyframes(model, images: list, K: np.ndarray, device="cpu", max_depth_p
 def write_ply(path, xyz: np.ndarray, rgb: np.ndarray) -> int:
     """Atomically write (P, 3) points (metres) with (P, 3) uint8 colours as binary PLY. Returns P."""
     from plyfile import PlyData, PlyElement
-    from mi_lib.data.io import atomic_path
     if len(xyz) == 0 or xyz.shape != rgb.shape:
         raise ValueError(f"point cloud: expected matching non-empty (P, 3) points and colours; got {xyz.shape}, "
                          f"{rgb.shape}")

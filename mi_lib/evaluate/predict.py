@@ -18,8 +18,12 @@ import torch
 from tqdm.auto import tqdm
 
 from mi_lib.cli import description, user_errors
-from mi_lib.data.folder import VIDEO_EXTS
-from mi_lib.data.io import atomic_path, write_png
+from mi_lib.data.folder import split_depth_images, VIDEO_EXTS
+from mi_lib.data.io import atomic_path, check_writable, write_png
+from mi_lib.checkpoint import load_model, shipped_checkpoint
+from mi_lib.data.common import check_resolution
+from mi_lib.data.image_files import check_decodes, image_complete, image_size
+from mi_lib.evaluate.figures import colorize_depth
 
 __all__ = ["predict_image", "frame_names", "iter_frames", "predict_path", "depth_to_mm", "write_depth_pngs", "main"]
 
@@ -40,7 +44,6 @@ def predict_image(model, rgb: np.ndarray, height: int, width: int, device="cpu",
                   max_side: int | None = None) -> np.ndarray:
     """(H0, W0, 3) uint8 RGB -> (H0, W0) float32 depth (metres), predicted at (height, width), resized back (to a
     long side of ``max_side`` at most, when given)."""
-    from mi_lib.data.common import check_resolution
     check_resolution(height, width)
     x = cv2.resize(rgb, (width, height), interpolation=cv2.INTER_AREA).astype(np.float32) / 255.0
     x = torch.from_numpy(x.transpose(2, 0, 1))[None].to(device)
@@ -70,7 +73,6 @@ def iter_frames(path):
     if not path.exists():
         raise FileNotFoundError(f"input not found: {path}")
     if path.is_dir():
-        from mi_lib.data.folder import split_depth_images
         files, depth = split_depth_images(sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_EXT))
         if depth:  # an RGB-D sequence folder (7-Scenes layout): its *.depth.png are GT, not frames
             print(f"note: {path}: skipping {len(depth)} depth images (*.depth.png); predicting the {len(files)} "
@@ -105,7 +107,6 @@ def check_images(files) -> None:
     """ValueError naming the first of ``files`` cut short (:func:`mi_lib.data.image_files.image_complete`), whose
     header cannot be read, or damaged part-way (:func:`~mi_lib.data.image_files.check_decodes`): checked before the
     first depth map is written, not as the frames are reached."""
-    from mi_lib.data.image_files import check_decodes, image_complete, image_size
     for f in files:
         if not image_complete(f):
             raise ValueError(f"{f}: truncated image (the end of its data is missing: a copy or download cut short?);"
@@ -120,7 +121,6 @@ def check_images(files) -> None:
 def predict_path(model, path, out_dir, height: int, width: int, device="cpu", progress: bool = True) -> int:
     """Predict every frame of ``path`` into ``out_dir`` (depth maps of at most ``MAX_OUTPUT_SIDE``, float32);
     returns the number of frames written. ValueError, before writing it, for a depth map holding NaN or inf."""
-    from mi_lib.evaluate.figures import colorize_depth
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     n = 0
@@ -146,8 +146,6 @@ def depth_to_mm(depth: np.ndarray) -> np.ndarray:
 def write_depth_pngs(out_dir, name: str, depth: np.ndarray) -> tuple[Path, Path]:
     """Write ``<name>_depth.png`` (colourised, :func:`mi_lib.evaluate.figures.colorize_depth`) and ``<name>_depth_mm.png``
     (16-bit millimetres, :func:`depth_to_mm`) of an (H, W) depth in metres into ``out_dir``, each atomically."""
-    from mi_lib.data.io import write_png
-    from mi_lib.evaluate.figures import colorize_depth
     out = Path(out_dir)
     colour, mm = out / f"{name}_depth.png", out / f"{name}_depth_mm.png"
     write_png(colour, colorize_depth(depth))
@@ -157,8 +155,6 @@ def write_depth_pngs(out_dir, name: str, depth: np.ndarray) -> tuple[Path, Path]
 
 @user_errors
 def main(argv=None) -> int:
-    from mi_lib.checkpoint import load_model, shipped_checkpoint
-    from mi_lib.data.io import check_writable
     p = argparse.ArgumentParser(prog="python -m mi_lib.evaluate.predict", description=description(__doc__))
     p.add_argument("path", help="an image, a folder of images, or a video")
     p.add_argument("--checkpoint", default=None, help="a checkpoint from mi_lib.train")

@@ -24,9 +24,16 @@ from torch.utils.data import Subset
 from tqdm.auto import tqdm
 
 from mi_lib.cli import description, user_errors
-from mi_lib.data.registry import EvalProtocol, get_protocol
-from mi_lib.evaluate.metrics import average_errors, compute_ate, compute_rpe, evaluate_depth
+from mi_lib.data.registry import EvalProtocol, get_protocol, PAPER_ROWS, PAPER_TABLES
+from mi_lib.evaluate.metrics import (average_errors, compute_ate, compute_rpe, evaluate_depth,
+                                     relative_poses_to_trajectory)
 
+from mi_lib.checkpoint import load_model
+from mi_lib.config.loading import apply_overrides, unaugmented
+from mi_lib.data.io import check_writable
+from mi_lib.data.loader import make_dataset
+from mi_lib.data.synthetic.dataset import SyntheticDataset
+from mi_lib.evaluate.figures import save_depth_figures
 __all__ = ["validate", "Protocol", "protocol_for", "evaluate_depth_model", "synthetic_pose_sequences", "evaluate_poses",
            "format_table", "main",
            "TABLE_COLUMNS", "default_out"]
@@ -100,7 +107,6 @@ def per_scene_errors(res: dict) -> dict:
 
 def seven_scenes_rows(res: dict, name: str) -> dict:
     """Table 5 rows: per scene, this model's errors and the paper's MonoIndoor before / after fine-tuning."""
-    from mi_lib.data.registry import PAPER_TABLES
     rows = {}
     for sc, e in per_scene_errors(res).items():
         rows[f"{sc}: {name}"] = e
@@ -114,7 +120,6 @@ def seven_scenes_rows(res: dict, name: str) -> dict:
 def odometry_rows(model, dataset, name: str, device="cpu") -> dict:
     """Table 7 rows: per sequence of ``dataset`` (samples with frame ids (0, 1) in order, grouped by "scene"), ATE
     and RPE (:func:`evaluate_poses`), then the paper's Monodepth2 and MonoIndoor rows for that sequence."""
-    from mi_lib.data.registry import PAPER_TABLES
     seqs: dict = {}
     for i in range(len(dataset)):
         s = dataset[i]
@@ -133,7 +138,6 @@ def synthetic_pose_sequences(cfg, num_scenes: int = 2, frames: int = 12, split: 
     """Short synthetic sequences for :func:`mi_lib.evaluate.protocols.evaluate_poses`: per scene, the list of consecutive
     samples with frame ids (0, 1) (sample j's target is frame j), at the model's resolution, trajectory mode and
     trajectory parameters (``cfg.data.extra``, e.g. the recipe's ``stride: 1``: the motion per frame it trained on)."""
-    from mi_lib.data.synthetic.dataset import SyntheticDataset
     ds = SyntheticDataset(split=split, num_scenes=num_scenes, frames_per_scene=frames, height=cfg.data.height,
                           width=cfg.data.width, mode=cfg.data.mode, frame_ids=(0, 1), seed=cfg.train.seed,
                           **dict(cfg.data.extra or {}))
@@ -149,7 +153,6 @@ def evaluate_poses(model, sequences, device="cpu") -> dict:
     predicted ``T_src_tgt`` for the next frame is ``T_c(j+1)_cj``; chaining ``T_w_c(j+1) = T_w_cj @ inv(T)`` gives
     trajectories for ATE (Sim(3)-aligned, the monocular scale is unknown) and RPE (with the per-sequence scale).
     """
-    from mi_lib.evaluate.metrics import relative_poses_to_trajectory
     model = model.to(device).eval()
     rows = []
     for seq in sequences:
@@ -208,7 +211,6 @@ def _check_counts(a) -> None:
 def _print_depth(cfg, split: str, res: dict, protocol: Protocol) -> dict:
     """The depth table beside the paper's rows (per scene for 7-Scenes, Table 5); returns metrics.json's content
     (with the protocol: crop and input region at 640x480, None = none / the whole frame)."""
-    from mi_lib.data.registry import PAPER_ROWS
     rows = {cfg.preset: res["model"], "constant_depth": res["constant_depth"]}
     rows.update({f"paper: {name}": vals for name, vals in PAPER_ROWS.get(cfg.data.name, {}).items()})
     print(format_table(rows, title=f"{cfg.data.name} {split}, {res['n']} images, median-scaled ({protocol.note})"))
@@ -224,7 +226,6 @@ def _print_depth(cfg, split: str, res: dict, protocol: Protocol) -> dict:
 
 def _evaluate(a, model, cfg, out: Path) -> int:
     """Depth (``--split train | val | test``) or odometry (``--split odometry``, EuRoC: Table 7) -> files in ``out``."""
-    from mi_lib.data.loader import make_dataset
     if a.split == "odometry":
         ds = make_dataset(cfg, "odometry", depth=False)  # poses only: no GT depth to render
         rows = odometry_rows(model, ds, cfg.preset)
@@ -238,7 +239,6 @@ def _evaluate(a, model, cfg, out: Path) -> int:
     res = evaluate_depth_model(model, ds, protocol, max_samples=a.max_samples, keep_predictions=a.figures)
     write_json(_print_depth(cfg, a.split, res, protocol), out / "metrics.json")
     if res["predictions"]:
-        from mi_lib.evaluate.figures import save_depth_figures
         save_depth_figures(res["predictions"], out / "figures")
     print(f"wrote {out / 'metrics.json'}" + (f" and {out / 'figures'}" if res["predictions"] else ""))
     return 0
@@ -262,9 +262,6 @@ def validate(model, dataset, device, max_samples: int = 16, max_depth: float = 2
 
 @user_errors
 def main(argv=None) -> int:
-    from mi_lib.checkpoint import load_model
-    from mi_lib.config.loading import apply_overrides, unaugmented
-    from mi_lib.data.io import check_writable
     p = argparse.ArgumentParser(prog="python -m mi_lib.evaluate", description=description(__doc__))
     p.add_argument("--checkpoint", required=True)
     p.add_argument("--data", default=None, help="dataset name (default: the checkpoint's)")

@@ -19,9 +19,13 @@ from mi_lib.cli import description, user_errors
 from mi_lib.config.loading import resolve, unaugmented
 from mi_lib.data.loader import make_dataset
 from mi_lib.evaluate.diagnose import diagnose
-from mi_lib.evaluate.protocols import protocol_for, write_json
+from mi_lib.evaluate.protocols import evaluate_poses, protocol_for, synthetic_pose_sequences, write_json
 from mi_lib.train.loop import train
 from mi_lib.evaluate.diagnose import layout_prior
+from mi_lib.data.io import atomic_path
+from mi_lib.data.registry import PAPER_TABLES
+from mi_lib.experiments.statistics import format_seed_table, per_room, scoring_config
+from mi_lib.train.log import train_log_series
 
 __all__ = ["ABLATION_ROWS", "TABLE1_LABELS", "run_ablation", "seed_models", "run_seeds", "evaluate_rows",
            "format_ablation", "paper_block", "shipped_name", "seed_run_dir", "pose_stage_shares", "ship_seeds", "main"]
@@ -84,7 +88,6 @@ def format_ablation(rows: dict, budget: str, table: int = 3, data: str = "synthe
 
 def paper_block(table: int) -> str:
     """The paper's rows of that table (:data:`mi_lib.data.registry.PAPER_TABLES`), in the same columns."""
-    from mi_lib.data.registry import PAPER_TABLES
     key, caption = _PAPER[table]
     cols = ("abs_rel", "rmse", "a1", "a2", "a3")
     lines = [caption, f"{'':<32}{'':>8} {'AbsRel':>8}{'':>8}{'RMS':>8}{'d1':>8}{'d2':>8}{'d3':>8}"]
@@ -150,8 +153,6 @@ def run_seeds(seeds, out_dir="runs/ablation", eval_rooms: int = 32, eval_frames:
     ({preset: [{room: errors} per seed]} plus "constant_depth": [{room: errors}] (the reference, once),
     {preset: [pose errors per seed]}), both written to ``out_dir``/ablation_seeds.json ("per_room", "pose") with
     the seed tokens."""
-    from mi_lib.experiments.statistics import per_room, scoring_config
-    from mi_lib.evaluate.protocols import evaluate_poses, synthetic_pose_sequences
     stats: dict = {p: [] for p, _, _ in ABLATION_ROWS}
     pose: dict = {p: [] for p, _, _ in ABLATION_ROWS}
     for token in seeds:
@@ -180,7 +181,6 @@ def pose_stage_shares(out_dir, seeds, last: int = 10) -> dict:
     train rows (250 steps) of each seed's pose stage (``stage1/log.csv``; a "shipped" token: ``log_stage1.csv``
     beside that checkpoint), None where a seed has no such log. Near 0.5: the pose trap (no motion learned);
     with the motion learned it falls (0.15-0.25 on the walkthrough world)."""
-    from mi_lib.train.log import train_log_series
     out = {}
     for preset, _, _ in ABLATION_ROWS:
         out[preset] = []
@@ -201,7 +201,6 @@ def ship_seeds(out_dir, seeds, dst, command: str) -> Path:
     "shipped" tokens are skipped: their logs lie beside the shipped checkpoints. Every file is written atomically.
     Returns ``dst``. Raises FileNotFoundError naming the first missing file."""
     import shutil
-    from mi_lib.data.io import atomic_path
     files = [(Path(out_dir) / "ablation_seeds.json", Path(dst) / "ablation_seeds.json")]
     for token in seeds:
         if not token.isdigit():
@@ -225,7 +224,6 @@ def ship_seeds(out_dir, seeds, dst, command: str) -> Path:
 def _seeds_main(a: argparse.Namespace, argv_used) -> int:
     """``--seeds``: train (resumably) and score every seed, print the seed table, every seed's rotation error and
     pose-stage auto-mask share; with ``--ship``, copy the scores and logs (the command line ``argv_used`` beside)."""
-    from mi_lib.experiments.statistics import format_seed_table
     seeds = [s for s in a.seeds.split(",") if s]
     bad = [s for s in seeds if not (s == "shipped" or s.startswith("shipped:") or s.isdigit())]
     if bad:

@@ -29,6 +29,8 @@ from mi_lib.config.loading import resolve
 from mi_lib.data.common import make_sample
 from mi_lib.data.loader import to_device
 from mi_lib.train.device import amp_context, amp_dtype, amp_scaler
+from mi_lib.data.synthetic.dataset import SyntheticDataset
+from mi_lib.data.synthetic.render import bench_render
 
 __all__ = ["fake_batch", "time_train_step", "time_inference", "time_make_synthetic", "main"]
 
@@ -117,8 +119,7 @@ def _table(rows, cols, fmt) -> str:
 
 def bench_data(quick: bool) -> None:
     try:
-        from mi_lib.data.synthetic.dataset import SyntheticDataset
-        from mi_lib.data.synthetic.render import bench_render
+        pass
     except ImportError as e:
         print(f"(synthetic world not available: {e})")
         return
@@ -160,7 +161,6 @@ def bench_make_synthetic(quick: bool) -> None:
     if not MAKE_SYNTHETIC.is_file():
         print(f"\n(make_synthetic benchmark skipped: {MAKE_SYNTHETIC} not found)")
         return
-    from mi_lib.data.synthetic.render import bench_render
     scenes, frames = (2, 5) if quick else (6, 10)
     print(f"\n## data_scripts/make_synthetic.py end to end ({scenes} scenes x {frames} frames, 256x320, start-up "
           f"included)")

@@ -28,6 +28,7 @@ from mi_lib.config.loading import resolve
 from mi_lib.data.loader import make_dataset
 from mi_lib.evaluate.protocols import evaluate_depth_model, format_table, protocol_for, write_json
 from mi_lib.train.loop import train
+from mi_lib.evaluate.figures import save_depth_figures
 
 __all__ = ["run_demo", "main", "DEMO_CONFIG", "DEMO_MARKER", "BudgetBar"]
 
@@ -189,7 +190,6 @@ def run_demo(out_dir="runs/demo", minutes: float = 6.0, from_scratch: bool = Fal
                                   "init_from": str(init) if init else None, "images": res["n"],
                                   "stopped": summary["stopped"]}},
                out / "metrics.json")
-    from mi_lib.evaluate.figures import save_depth_figures
     save_depth_figures(res["predictions"], out / "figures")
     better = res["model"]["abs_rel"] < res["constant_depth"]["abs_rel"]
     print(f"wrote {out / 'metrics.json'} and {out / 'figures'}; AbsRel {res['model']['abs_rel']:.3f} vs "

@@ -28,6 +28,9 @@ import torch
 
 from mi_lib.experiments.bench import _peak_mb, _table, time_train_step
 from mi_lib.config.loading import resolve
+from mi_lib.data.loader import make_dataset
+from mi_lib.evaluate.protocols import evaluate_depth_model, protocol_for
+from mi_lib.train.loop import train
 
 __all__ = ["Sizes", "FULL", "QUICK", "check_steps", "check_training", "check_evaluation", "run_checks", "report",
            "main"]
@@ -111,7 +114,6 @@ def _train_config(sizes: Sizes, device, out_dir: str, steps: int):
 def check_training(sizes: Sizes, device, out_dir: str):
     """Row ``train``: ``train`` for ``train_resume_at`` steps, then resumed to ``train_steps``. Passes when both
     parts finish with finite losses. Returns (row, trained model, config)."""
-    from mi_lib.train.loop import train
     _free(device)
     losses, t = [], time.perf_counter()
     s1 = train(_train_config(sizes, device, out_dir, sizes.train_resume_at), progress=False,
@@ -133,8 +135,6 @@ def check_training(sizes: Sizes, device, out_dir: str):
 
 def check_evaluation(model, cfg, sizes: Sizes, device) -> dict:
     """Row ``eval``: median-scaled depth errors of ``model`` on the synthetic test split; passes when finite."""
-    from mi_lib.data.loader import make_dataset
-    from mi_lib.evaluate.protocols import evaluate_depth_model, protocol_for
     _free(device)
     data = make_dataset(cfg, "test")
     t = time.perf_counter()

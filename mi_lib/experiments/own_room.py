@@ -32,8 +32,24 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from mi_lib.data import footage as fm
+from mi_lib.data import footage as fm, rgbd, tum
 from mi_lib.cli import description, user_errors
+from mi_lib.checkpoint import check_not_shipped, export_checkpoint
+from mi_lib.config.checks import check_config
+from mi_lib.config.loading import resolve
+from mi_lib.data.folder import list_images, read_video, VIDEO_EXTS
+from mi_lib.data.image_files import check_decodes, check_frames, image_size
+from mi_lib.data.io import atomic_path, read_rgb, write_text
+from mi_lib.data.registry import get_dataset
+from mi_lib.data.rgbd import is_sequence_dir
+from mi_lib.data.samples import resolve_root
+from mi_lib.evaluate.pointcloud import fuse_keyframes, keyframes, write_ply
+from mi_lib.evaluate.predict import predict_image, write_depth_pngs
+from mi_lib.evaluate.protocols import evaluate_depth_model, protocol_for
+from mi_lib.experiments.run_folder import check_replaceable, staged_run
+from mi_lib.geometry import scale_intrinsics
+from mi_lib.train.log import read_log
+from mi_lib.train.loop import train
 
 __all__ = ["Footage", "load_footage", "make_config", "run", "main"]
 
@@ -62,13 +78,11 @@ class Footage:
     @property
     def work_K(self) -> np.ndarray:
         """K (3, 3) at the working size (width <= ``WORK_WIDTH``)."""
-        from mi_lib.geometry import scale_intrinsics
         s = min(1.0, WORK_WIDTH / self.native[0])
         return scale_intrinsics(self.K, s, s)
 
     def frame(self, i: int) -> np.ndarray:
         """Frame i as (H, W, 3) uint8 RGB at the working size."""
-        from mi_lib.data.io import read_rgb
         if isinstance(self.frames[i], np.ndarray):
             return self.frames[i]
         img, size = read_rgb(self.frames[i]), _work_size(self.native)
@@ -82,7 +96,6 @@ def _work_size(native: tuple) -> tuple[int, int]:
 
 
 def _video(path: str, spec) -> Footage:
-    from mi_lib.data.folder import read_video
     cap = cv2.VideoCapture(path)
     stride = max(1, math.ceil((cap.get(cv2.CAP_PROP_FRAME_COUNT) if cap.isOpened() else 0) / MAX_VIDEO_FRAMES))
     cap.release()
@@ -95,8 +108,6 @@ def _video(path: str, spec) -> Footage:
 
 
 def _images(path: str, spec) -> Footage:
-    from mi_lib.data.folder import list_images
-    from mi_lib.data.image_files import check_decodes, check_frames
     files = list_images(path)
     h, w = check_frames(files)  # every frame whole and of one size (ValueError naming the first that is not)
     check_decodes(files)  # and none damaged part-way (OpenCV would decode it with only libjpeg's warning)
@@ -107,8 +118,6 @@ def _images(path: str, spec) -> Footage:
 
 def _sequence(path: str, spec, depth_scale: float, is_tum: bool) -> Footage:
     """A TUM or an RGB-D (7-Scenes layout) sequence folder, read by its loader (which checks it)."""
-    from mi_lib.data import rgbd, tum
-    from mi_lib.data.image_files import check_decodes, image_size
     extra = {"intrinsics": spec} if spec is not None else {}
     if is_tum:
         seq, own = tum.load_sequence(path, spec), os.path.join(path, "intrinsics.txt")
@@ -126,9 +135,6 @@ def _sequence(path: str, spec, depth_scale: float, is_tum: bool) -> Footage:
 
 def load_footage(path, intrinsics=None, depth_scale: float = 1000.0) -> Footage:
     """INPUT (module docstring) -> :class:`Footage`. ValueError / FileNotFoundError naming what is wrong."""
-    from mi_lib.data.folder import VIDEO_EXTS
-    from mi_lib.data.rgbd import is_sequence_dir
-    from mi_lib.data.samples import resolve_root
     spec, path = os.fspath(path), resolve_root(os.fspath(path))  # "embedded:tum_fr1_xyz": a clip in the package
     if os.path.isfile(path) and path.lower().endswith(VIDEO_EXTS):
         return _video(path, intrinsics)
@@ -144,8 +150,6 @@ def load_footage(path, intrinsics=None, depth_scale: float = 1000.0) -> Footage:
 
 def make_config(fo: Footage, gap: int, size: tuple[int, int], minutes: float, steps: int, out_dir):
     """The ``real_clip`` recipe on this footage: frame_ids (0, -gap, gap), ``size`` (h, w), the budgets."""
-    from mi_lib.config.checks import check_config
-    from mi_lib.config.loading import resolve
     over = {"data.name": fo.data["name"], "data.root": fo.data["root"], "data.extra": dict(fo.data["extra"]),
             "data.height": size[0], "data.width": size[1], "model.frame_ids": [0, -gap, gap],
             "train.max_minutes": minutes, "train.max_steps": steps, "train.out_dir": str(out_dir),
@@ -157,7 +161,6 @@ def make_config(fo: Footage, gap: int, size: tuple[int, int], minutes: float, st
 
 def _eval_set(fo: Footage, size):
     """Up to ~30 frames with GT depth as an evaluation set (ValueError for a bad depth PNG), or None."""
-    from mi_lib.data.registry import get_dataset
     if not fo.has_depth:
         return None
     ds = get_dataset(fo.data["name"], fo.data["root"], "test", size[0], size[1],
@@ -170,8 +173,6 @@ def _eval_set(fo: Footage, size):
 def _loss_plot(log_csv: Path, path: Path) -> list:
     """``loss.png`` of the training log (atomic); returns its (step, loss) rows."""
     from matplotlib.figure import Figure
-    from mi_lib.data.io import atomic_path
-    from mi_lib.train.log import read_log
     rows = [(r["step"], r["loss"]) for r in read_log(log_csv) if r.get("split") == "train" and "loss" in r]
     fig = Figure(figsize=(5, 3), layout="tight")
     ax = fig.add_subplot(xlabel="step", ylabel="training loss (Eq. 7)")
@@ -184,9 +185,6 @@ def _loss_plot(log_csv: Path, path: Path) -> list:
 def _outputs(fo: Footage, model, cfg, gap: int, out: Path, device) -> dict:
     """depth/ maps and room.ply; returns what was written."""
     from tqdm.auto import tqdm
-    from mi_lib.geometry import scale_intrinsics
-    from mi_lib.evaluate.pointcloud import fuse_keyframes, keyframes, write_ply
-    from mi_lib.evaluate.predict import predict_image, write_depth_pngs
     h, w = cfg.data.height, cfg.data.width
     idx = np.unique(np.linspace(0, len(fo) - 1, min(MAX_DEPTH_MAPS, len(fo))).round().astype(int))
     for i in tqdm(idx, desc="depth maps", unit="frame"):
@@ -202,7 +200,6 @@ def _outputs(fo: Footage, model, cfg, gap: int, out: Path, device) -> dict:
 
 def _write_report(r: dict, out: Path) -> None:
     """``report.md`` from the report dict, then ``report.json`` (last: its presence means the run completed)."""
-    from mi_lib.data.io import write_text
     g, t, m, pc = r["gap"], r.get("training"), r.get("metrics"), r.get("point_cloud")
     L = [f"# Your own room: {r['input']}", "", f"- footage: {r['kind']}, {r['frames']} frames of "
          f"{r['native_size'][0]}x{r['native_size'][1]}{''.join('; ' + n for n in r['notes'])}",
@@ -262,9 +259,6 @@ class Interrupted(KeyboardInterrupt):
 def _check_paths(a: argparse.Namespace) -> Path:
     """``--out`` and ``--export`` checked before anything is written: not the input (nor a folder holding it), not
     a shipped model, no earlier run without ``--overwrite``, no files of anything else. Returns ``--out``."""
-    from mi_lib.checkpoint import check_not_shipped
-    from mi_lib.data.samples import resolve_root
-    from mi_lib.experiments.run_folder import check_replaceable
     out, src = Path(a.out).resolve(), Path(resolve_root(os.fspath(a.input))).resolve()
     if out == src or out in src.parents:
         raise ValueError(f"--out {a.out} is the input folder (or holds it): its outputs would become input, and "
@@ -279,7 +273,6 @@ def _check_paths(a: argparse.Namespace) -> Path:
 def _train_outputs(a: argparse.Namespace, fo: Footage, r: dict, size, eval_set, stage: Path) -> None:
     """Train into ``stage/train`` and write the outputs and the report into ``stage`` (the report dict ``r``
     grows). Interrupted when training was stopped by Ctrl-C."""
-    from mi_lib.train.loop import train
     cfg = make_config(fo, r["gap"], size, a.minutes, a.steps, stage / "train")
     s = train(cfg, resume=False)
     if s["stopped"] == "interrupted":
@@ -291,7 +284,6 @@ def _train_outputs(a: argparse.Namespace, fo: Footage, r: dict, size, eval_set, 
                      "loss_first": round(loss[0][1], 4) if loss else None,
                      "loss_last": round(loss[-1][1], 4) if loss else None}
     if eval_set is not None:
-        from mi_lib.evaluate.protocols import evaluate_depth_model, protocol_for
         res = evaluate_depth_model(model, eval_set, protocol_for(fo.data["name"]), device)
         r["metrics"] = {"model": res["model"], "constant_depth": res["constant_depth"], "n": res["n"]}
     r.update(_outputs(fo, model, cfg, r["gap"], stage, device))
@@ -304,7 +296,6 @@ def _settle_config(out: Path) -> None:
     import yaml
     path = out / "train" / "config.yaml"
     if path.is_file():
-        from mi_lib.data.io import write_text
         d = yaml.safe_load(path.read_text())
         d["train"]["out_dir"] = str(out / "train")
         write_text(path, yaml.safe_dump(d, sort_keys=False))
@@ -313,7 +304,6 @@ def _settle_config(out: Path) -> None:
 def run(a: argparse.Namespace) -> int:
     """The command (module docstring) with parsed arguments; ValueError / OSError for bad input, Interrupted for
     Ctrl-C in training. ``--out`` is written only at the end (:func:`mi_lib.experiments.run_folder.staged_run`)."""
-    from mi_lib.experiments.run_folder import staged_run
     fo = load_footage(a.input, a.intrinsics, a.depth_scale)
     size = a.size or fm.network_size(*fo.native)
     eval_set = _eval_set(fo, size)  # first: a bad depth PNG fails before anything is measured or written
@@ -340,7 +330,6 @@ def _export(out: Path, dst: Path, command: str) -> None:
     """A shipped model of this run (:func:`mi_lib.checkpoint.export_checkpoint`: float16 weights, config, log)
     with the report, its JSON and the loss plot beside it."""
     import shutil
-    from mi_lib.checkpoint import export_checkpoint
     export_checkpoint(out / "train" / "last.pt", dst, command)
     for name in ("report.md", "report.json", "loss.png"):
         shutil.copyfile(out / name, dst / name)

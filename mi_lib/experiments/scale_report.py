@@ -23,6 +23,10 @@ import torch
 
 from mi_lib.cli import user_errors
 from mi_lib.evaluate.diagnose import scale_vs_room
+from mi_lib.checkpoint import load_model
+from mi_lib.config.loading import unaugmented
+from mi_lib.data.loader import make_dataset
+from mi_lib.evaluate.protocols import protocol_for
 
 __all__ = ["head_health", "format_scale_report", "main"]
 
@@ -100,10 +104,6 @@ def main(argv=None) -> int:
     p.add_argument("--max-samples", type=int, default=0)
     p.add_argument("--every", type=int, default=1, help="every K-th item of the split (all rooms, fewer images)")
     a = p.parse_args(argv)
-    from mi_lib.checkpoint import load_model
-    from mi_lib.config.loading import unaugmented
-    from mi_lib.data.loader import make_dataset
-    from mi_lib.evaluate.protocols import protocol_for
     model, cfg = load_model(a.checkpoint)
     cfg = unaugmented(cfg)
     ds = make_dataset(cfg, a.split, depth=True)

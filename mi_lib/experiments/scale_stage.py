@@ -38,7 +38,13 @@ from tqdm.auto import tqdm
 
 from mi_lib.cli import user_errors
 from mi_lib.config.schema import Config
-from mi_lib.config.loading import apply_overrides
+from mi_lib.config.loading import apply_overrides, config_to_dict
+from mi_lib import losses
+from mi_lib.checkpoint import build_model, export_checkpoint, load_model, load_pretrained, save_checkpoint
+from mi_lib.data.loader import EpochSampler, make_dataset, make_loader
+from mi_lib.train.log import MetricsLog
+from mi_lib.train.run import seed_everything
+from mi_lib.train.step import oracle_poses
 
 __all__ = ["STAGE_SWITCHES", "stage_config", "scale_model", "train_scale", "main"]
 
@@ -63,7 +69,6 @@ def scale_model(cfg: Config, trained) -> torch.nn.Module:
     pose network (unused by the stage: the GT poses replace it; kept so the result is the trained model with a new
     scale net), and a fresh scale network (the only trainable part). ``trained``: a model, or the name of a shipped one (loaded after
     the fresh model is built, so the fresh initialisation is the first draw after a seed)."""
-    from mi_lib.checkpoint import build_model, load_pretrained
     if not cfg.model.depth_factorization:
         raise ValueError("the scale stage needs a model with depth factorization (preset df or full)")
     model = build_model(cfg)
@@ -89,9 +94,6 @@ def train_scale(model, cfg: Config, steps: int, lr: float = 1e-3, decay_at: floa
     the returned log.
     ``train_set``: the training dataset if already built (default: ``make_dataset(cfg, "train")``). ``seed``: the
     batch order's seed (default ``cfg.train.seed``, which also draws the synthetic rooms)."""
-    from mi_lib import losses
-    from mi_lib.data.loader import EpochSampler, make_dataset, make_loader
-    from mi_lib.train.step import oracle_poses
     opt = torch.optim.Adam(model.scale_net.parameters(), lr=lr)
     train_set = make_dataset(cfg, "train") if train_set is None else train_set
     weights = dict(frame_ids=cfg.model.frame_ids, scales=cfg.model.scales, tau=cfg.train.tau, gamma=0.0,
@@ -133,9 +135,6 @@ def _save_run(out: Path, model, cfg: Config, log: list[dict], command: str) -> P
     """``out``/last.pt (config without ``oracle_pose``: the pose network is the trained model's), log.csv,
     config.yaml, command.txt."""
     import yaml
-    from mi_lib.checkpoint import save_checkpoint
-    from mi_lib.config.loading import config_to_dict
-    from mi_lib.train.log import MetricsLog
     saved = apply_overrides(copy.deepcopy(cfg), {"model.diagnostics.oracle_pose": False})
     out.mkdir(parents=True, exist_ok=True)
     save_checkpoint(out / "last.pt", model, saved, step=log[-1]["step"] if log else 0)
@@ -162,8 +161,6 @@ def main(argv=None) -> int:
                     "stay the model's)")
     ap.add_argument("--export", default=None, help="also export a small shipped model into this folder")
     a = ap.parse_args(argv)
-    from mi_lib.checkpoint import export_checkpoint, load_model, load_pretrained
-    from mi_lib.train.run import seed_everything
     if a.steps < 1 or not a.lr > 0 or any(v is not None and v < 1 for v in (a.rooms, a.frames)):
         raise ValueError(f"--steps, --lr, --rooms and --frames must be positive; got {a.steps}, {a.lr}, "
                          f"{a.rooms}, {a.frames}")

@@ -37,6 +37,7 @@ import sys
 from pathlib import Path
 
 from mi_lib.cli import user_errors
+from mi_lib.data.io import write_text
 
 __all__ = ["BEGIN", "END", "student_source", "student_notebook", "exercises", "write_student_edition",
            "graded_results", "check_failure_reasons", "cell_slice", "cell_seconds", "main"]
@@ -132,7 +133,6 @@ def write_student_edition(src: Path, out: Path) -> list[Path]:
 
     A notebook of ``out`` a student has worked in (changed since the edition wrote it) is never overwritten:
     ValueError naming them, before anything is written."""
-    from mi_lib.data.io import write_text
     src, out = Path(src), Path(out)
     if out.resolve() == src.resolve():
         raise ValueError(f"the student edition must not overwrite the course: --out {out} is the source folder")

@@ -20,6 +20,10 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from mi_lib.config.loading import resolve, unaugmented
+from mi_lib.data.loader import make_dataset
+from mi_lib.data.synthetic.dataset import SyntheticDataset
+from mi_lib.experiments.scale_stage import stage_config
 
 __all__ = ["probe_config", "probe_datasets", "probe_set", "draw_scale_probe", "draw_scale_vs_room"]
 
@@ -27,8 +31,6 @@ __all__ = ["probe_config", "probe_datasets", "probe_set", "draw_scale_probe", "d
 def probe_config(rooms: int = 8, frames: int = 20, height: int = 64, width: int = 96, seed: int = 0):
     """The demo recipe with the scale stage's switches (:data:`mi_lib.experiments.scale_stage.STAGE_SWITCHES`), ``rooms``
     training rooms of ``frames`` frames."""
-    from mi_lib.config.loading import resolve
-    from mi_lib.experiments.scale_stage import stage_config
     over = {"model.recipe.init_depth": 2.5, "data.height": height, "data.width": width}
     return stage_config(resolve(None, "demo_synthetic", [f"{k}={v}" for k, v in over.items()]), rooms, frames, seed)
 
@@ -38,9 +40,6 @@ def probe_datasets(cfg, test_rooms: int = 4) -> tuple:
     reads them, colour jitter and flips included; plain_train: the same rooms without augmentation, to read S on;
     test_set: the first ``test_rooms`` rooms of the synthetic test split, unseen, frame ids (0,), same size and
     trajectory as the training rooms). ``cfg`` is left unchanged."""
-    from mi_lib.config.loading import unaugmented
-    from mi_lib.data.loader import make_dataset
-    from mi_lib.data.synthetic.dataset import SyntheticDataset
     plain = unaugmented(cfg)
     d = cfg.data
     test_set = SyntheticDataset(split="test", num_scenes=test_rooms, frames_per_scene=d.frames_per_scene,

@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from mi_lib.train.schedule import epoch_lr
 
 
 __all__ = ["lr_schedule", "draw_schedule", "LiveLossCurve", "draw_loss_curves", "log_terms", "log_series",
@@ -31,7 +32,6 @@ _NOT_TERMS = ("step", "epoch", "split", "seconds")
 def lr_schedule(cfg, epochs: int | None = None) -> np.ndarray:
     """Learning rate of every epoch 0..epochs-1 under ``cfg.train`` (lr x lr_decay after each listed epoch; the
     trainer's :func:`mi_lib.train.schedule.epoch_lr`, before any warm-up), (E,)."""
-    from mi_lib.train.schedule import epoch_lr
     n = cfg.train.epochs if epochs is None else int(epochs)
     if n <= 0:
         raise ValueError(f"epochs must be positive; got {n}")

@@ -18,6 +18,11 @@ import os
 import numpy as np
 
 from mi_lib.data.common import make_sample
+from mi_lib.config.loading import resolve
+from mi_lib.data.io import read_rgb
+from mi_lib.data.registry import get_protocol, PAPER_TABLES
+from mi_lib.evaluate.figures import depth_panel
+from mi_lib.geometry import rotation_angle_deg
 
 __all__ = ["protocol_table", "experiment_table", "seven_scenes_table", "real_sources", "tum_pair", "draw_gt_warp",
            "draw_real_prediction", "REAL_SOURCES", "draw_point_clouds", "draw_depth_maps", "motion_table"]
@@ -34,7 +39,6 @@ REAL_SOURCES = {"tum_fr1_xyz": "TUM RGB-D freiburg1_xyz, 16 frames, Kinect depth
 def protocol_table(names=("nyu", "euroc", "7scenes", "tum", "synthetic"), height: int = 256,
                    width: int = 320) -> str:
     """One line per dataset: depth caps, crop (at 640x480 and scaled to ``height`` x ``width``), median scaling."""
-    from mi_lib.data.registry import get_protocol
     lines = [f"{'dataset':<10} {'caps (m)':>10} {'crop y0,y1,x0,x1 @640x480':>26} {f'@{width}x{height}':>18} "
              f"{'median':>7}  note"]
     for n in names:
@@ -48,7 +52,6 @@ def protocol_table(names=("nyu", "euroc", "7scenes", "tum", "synthetic"), height
 
 def experiment_table(names=("nyu_full", "euroc_full", "7scenes_finetune")) -> str:
     """The resolved experiment files: data, resolution, preset, schedule, batch, output and initialisation."""
-    from mi_lib.config.loading import resolve
     lines = [f"{'experiment':<18} {'data':<8} {'HxW':>8} {'preset':<7} {'epochs':>6} {'lr':>7} {'decay@':>7} "
              f"{'batch':>5}  out_dir / init_from"]
     for n in names:
@@ -63,7 +66,6 @@ def experiment_table(names=("nyu_full", "euroc_full", "7scenes_finetune")) -> st
 
 def seven_scenes_table() -> str:
     """The paper's Table 5 (7-Scenes, AbsRel / d1 before and after fine-tuning from NYUv2) pivoted by scene."""
-    from mi_lib.data.registry import PAPER_TABLES
     t = PAPER_TABLES["7scenes"]
     cols = [(m, ft) for m in ("Bian et al.", "MonoIndoor") for ft in ("before", "after")]
     head = "".join(f"{(m.split()[0] + ' ' + ft):>18}" for m, ft in cols)
@@ -86,7 +88,6 @@ def tum_pair(seq, target: int, source: int, height: int = 256, width: int = 320)
     """Frames ``target`` (id 0) and ``source`` (id 1) of a loaded TUM :class:`~mi_lib.data.sequence.Sequence` as a
     sample (:func:`mi_lib.data.common.make_sample`) at ``height`` x ``width`` (multiples of 32; K scaled to match):
     ("color", f, 0), ("K", 0), "depth_gt" (target), ("T_gt", 1)."""
-    from mi_lib.data.io import read_rgb
     n = len(seq)
     if not (0 <= target < n and 0 <= source < n):
         raise ValueError(f"frame indices must be in [0, {n}); got target {target}, source {source}")
@@ -104,7 +105,6 @@ def draw_gt_warp(s: dict, r: dict, name: str, target: int, source: int, figsize=
     ``s``: the pair (:func:`tum_pair`); ``r``: the notebook's GT-warp result {"warped" (3, H, W), "mask" (H, W) bool,
     "err_identity", "err_warp" (H, W), "identity", "warp" (their means over the mask)}."""
     import matplotlib.pyplot as plt
-    from mi_lib.geometry import rotation_angle_deg
     T = s[("T_gt", 1)]
     move = f"{float(T[:3, 3].norm()) * 100:.1f} cm, {float(rotation_angle_deg(T)):.1f} deg"
     hwc = lambda x: np.clip(x.permute(1, 2, 0).numpy(), 0, 1)  # noqa: E731
@@ -133,7 +133,6 @@ def draw_real_prediction(result: dict, depth: np.ndarray, name: str = "full", fi
 
     ``result``: {"image" (H0, W0, 3) float, "pred" (H0, W0) metres scaled and clamped, "ratio", "model" and
     "constant_depth" errors} (the notebook's ``real_depth_eval``); ``depth`` (H0, W0) GT metres."""
-    from mi_lib.evaluate.figures import depth_panel
     e, c = result["model"], result["constant_depth"]
     titles = ["real frame", f"{name} (x{result['ratio']:.2f}), AbsRel {e['abs_rel']:.3f}",
               f"GT (constant: AbsRel {c['abs_rel']:.3f})", "|pred - gt| / gt"]
@@ -170,7 +169,6 @@ def draw_point_clouds(clouds: dict, azim: float = -75.0, elev: float = 15.0, max
 def draw_depth_maps(folder, count: int = 4, figsize=(12, 2.6)):
     """The first ``count`` colour depth maps (``*_depth.png``) an own_room run wrote into ``folder`` (its depth/)."""
     import matplotlib.pyplot as plt
-    from mi_lib.data.io import read_rgb
     files = sorted(p for p in os.listdir(folder) if p.endswith("_depth.png"))
     files = [files[i] for i in np.unique(np.linspace(0, len(files) - 1, min(count, len(files))).round().astype(int))]
     fig, axes = plt.subplots(1, len(files), figsize=figsize, squeeze=False)

@@ -26,7 +26,7 @@ import torch.distributed as dist
 import yaml
 from tqdm.auto import tqdm
 
-from mi_lib.checkpoint import check_not_shipped, load_checkpoint
+from mi_lib.checkpoint import check_not_shipped, export_checkpoint, load_checkpoint
 from mi_lib.cli import description, user_errors
 from mi_lib.config.schema import Config
 from mi_lib.config.checks import check_config
@@ -246,7 +246,6 @@ def main(argv=None) -> int:
     if a.export and summary.get("pose_stage"):
         print("the pose stage stopped early: nothing exported; re-run the command to continue", file=sys.stderr)
     elif a.export and summary["stopped"] != "interrupted":
-        from mi_lib.checkpoint import export_checkpoint
         cmd = "python -m mi_lib.train " + " ".join(sys.argv[1:] if argv is None else argv)
         print(f"exported {export_checkpoint(summary['checkpoint'], a.export, cmd)}")
     if int(os.environ.get("RANK", "0")) == 0:

@@ -24,9 +24,10 @@ import torch
 
 from mi_lib.geometry import scale_intrinsics
 from mi_lib.data.synthetic.raycast import box_rows, hit_furniture, hit_room, visible_boxes
-from mi_lib.data.synthetic.scene import Scene
+from mi_lib.data.synthetic.scene import make_scene, Scene
 from mi_lib.data.synthetic.shading import LIGHT_R0, surface_albedo, pixel_footprint, lambert_shade
 from mi_lib.data.synthetic.textures import build_atlas_2d
+from mi_lib.data.synthetic.trajectory import make_trajectory
 
 __all__ = ["NYU_K", "BASE_SIZE", "default_intrinsics", "render_frame", "render_torch", "bench_render"]
 
@@ -182,8 +183,6 @@ def bench_render(height: int = 128, width: int = 160, n_frames: int = 50, seed: 
     Renders one warm-up frame, then ``n_frames`` timed frames (RGB + depth at (height, width)); returns 1 / the median
     frame time, which is robust to other jobs briefly sharing the CPU.
     """
-    from mi_lib.data.synthetic.scene import make_scene
-    from mi_lib.data.synthetic.trajectory import make_trajectory
     if n_frames <= 0:
         raise ValueError(f"n_frames must be positive; got {n_frames}")
     scene = make_scene(seed, t=t)
