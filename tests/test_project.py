@@ -49,7 +49,7 @@ def test_constraints_pin_every_dependency_within_pyprojects_ranges():
 
 
 def test_top_level_layout():
-    allowed = {"notebooks", "mi_lib", "data_scripts", "tests", "environment.yml", "README.md", "pyproject.toml",
+    allowed = {"notebooks", "mi_lib", "data_scripts", "tests", "docs", "environment.yml", "README.md", "pyproject.toml",
                "constraints.txt", "LICENSE", "THIRD_PARTY.md", "Makefile", ".ci", ".git", ".gitignore", ".venv", "runs"}
     extra = {p.name for p in ROOT.iterdir()} - allowed
     extra = {e for e in extra if not e.startswith(".") and not e.endswith(".egg-info")}
@@ -61,6 +61,18 @@ def test_readme_names_the_commands_and_ci_runs_make_test():
     for cmd in ("make demo", "make test", "make lab", "make bench"):
         assert cmd in readme
     assert "make test" in (ROOT / ".ci" / "run").read_text()
+
+
+def test_readme_is_a_front_door_and_every_doc_link_resolves():
+    """README.md stays short (issue 28: at most 300 lines; the rest lives in docs/), names docs/architecture.md, and
+    every relative link of the README, docs/*.md and the checkpoints README points at a file of the repository."""
+    readme = (ROOT / "README.md").read_text()
+    assert len(readme.splitlines()) <= 300 and "docs/architecture.md" in readme
+    pages = [ROOT / "README.md", ROOT / "mi_lib" / "checkpoints" / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    for page in pages:
+        for link in re.findall(r"\]\(([^)\s]+)\)", page.read_text()):
+            if not re.match(r"https?:|mailto:|#", link):
+                assert (page.parent / link.split("#")[0]).exists(), f"{page.relative_to(ROOT)}: broken link {link}"
 
 
 def test_package_inits_hold_only_their_docstring():
