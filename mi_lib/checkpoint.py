@@ -11,7 +11,7 @@ import numpy as np
 import torch
 
 from mi_lib.config.schema import Config
-from mi_lib.config.loading import config_from_dict, config_to_dict
+from mi_lib.config.loading import config_from_dict, config_to_dict, migrate_saved_config
 from mi_lib.data.io import disk_full_named
 from mi_lib.model import MonoIndoor
 
@@ -203,7 +203,7 @@ def load_model(path, map_location="cpu", config: Config | None = None):
     """Checkpoint -> (model in eval mode, its Config). The architecture comes from the checkpoint's config unless
     ``config`` is given, in which case a mismatch is reported key by key."""
     ckpt = load_checkpoint(path, map_location)
-    cfg = config or config_from_dict(ckpt["config"])
+    cfg = config or config_from_dict(migrate_saved_config(ckpt["config"]))
     model = build_model(cfg, load_imagenet=False)  # the checkpoint holds every weight
     load_state_strict(model, ckpt["model"], path)
     return model.eval(), cfg
@@ -251,7 +251,7 @@ def export_checkpoint(src, dst_dir, command: str = "") -> Path:
                  "format": ckpt.get("format", FORMAT)}, dst / "model.pt")
     run = Path(src).parent
     for name, to in (("log.csv", "log.csv"), ("config.yaml", "config.yaml"), ("stage1/log.csv", "log_stage1.csv")):
-        if (run / name).is_file():  # stage1/: the pose stage of the two-stage recipe (train.pose_stage_steps)
+        if (run / name).is_file():  # stage1/: the pose stage of the two-stage recipe (train.recipe.pose_stage_steps)
             shutil.copyfile(run / name, dst / to)
     if command:
         (dst / "command.txt").write_text(command.rstrip() + "\n")

@@ -42,13 +42,27 @@ from mi_lib.networks.layers import full_precision
 from mi_lib.networks.scale_net import scale_net_from_config
 from mi_lib.networks.residual_pose import ResidualPoseNet, full_precision_warp
 
-__all__ = ["MonoIndoor", "gt_poses"]
+__all__ = ["MonoIndoor", "depth_from_sigmoid", "gt_poses"]
 
 
 def gt_poses(inputs: dict, frame_ids=(0, -1, 1)) -> dict:
     """{f: the batch's GT ``T_src_tgt`` ("T_gt", f) (B, 4, 4)} for every source f of ``frame_ids``: the poses
     :meth:`MonoIndoor.forward` takes in place of the pose network's (``model.diagnostics.oracle_pose``)."""
     return {f: inputs[("T_gt", f)] for f in frame_ids if f != 0}
+
+
+def depth_from_sigmoid(disp: torch.Tensor, scale: torch.Tensor | None, config: ModelConfig) -> torch.Tensor:
+    """The depth decoder's sigmoid sigma (N, 1, H, W) -> depth (N, 1, H, W) metres.
+
+    Without a scale network (``scale`` None): Eq. 8 on [``min_depth``, ``max_depth``]. With depth factorization
+    (Sec. 3.2): relative depth = Eq. 8 on [``rel_min``, 1] (with ``recipe.rel_normalize``: divided by its geometric
+    mean per image, so that S carries the whole scale), times the global scale S (N, 1) metres."""
+    if scale is None:
+        return disp_to_depth(disp, config.min_depth, config.max_depth)[1]
+    rel = disp_to_depth(disp, config.rel_min, 1.0)[1]  # (N, 1, H, W) in [rel_min, 1]
+    if config.recipe.rel_normalize:  # geometric mean 1 per image: S carries the whole scale
+        rel = rel / rel.log().mean(dim=(1, 2, 3), keepdim=True).exp()
+    return scale.clamp_min(1e-3).view(-1, 1, 1, 1) * rel  # the bins start at 0: keep depth > 0
 
 
 class MonoIndoor(nn.Module):
@@ -106,20 +120,12 @@ class MonoIndoor(nn.Module):
 
     # ----------------------------------------------------------------------------------------------- depth
     def _to_depth(self, disp: torch.Tensor, scale: torch.Tensor | None) -> torch.Tensor:
-        """sigma (N, 1, H, W) -> depth (N, 1, H, W) metres (see the module docstring), float32 even under autocast
-        (AMP): the depth feeds the full-precision warps (:func:`mi_lib.networks.residual_pose.full_precision_warp`)."""
+        """sigma (N, 1, H, W) -> depth (N, 1, H, W) metres, :func:`depth_from_sigmoid` of this model's config, in
+        float32 even under autocast (AMP): the depth feeds the full-precision warps
+        (:func:`mi_lib.networks.residual_pose.full_precision_warp`)."""
         with torch.autocast(disp.device.type, enabled=False):
-            # called through the class so that anything with a ``config`` works (notebook 05's check calls it so)
-            return MonoIndoor._to_depth_full(self, full_precision(disp),
-                                             None if scale is None else full_precision(scale))
-
-    def _to_depth_full(self, disp: torch.Tensor, scale: torch.Tensor | None) -> torch.Tensor:
-        if scale is None:
-            return disp_to_depth(disp, self.config.min_depth, self.config.max_depth)[1]
-        rel = disp_to_depth(disp, self.config.rel_min, 1.0)[1]  # (N, 1, H, W) in [rel_min, 1]
-        if self.config.recipe.rel_normalize:  # geometric mean 1 per image: S carries the whole scale
-            rel = rel / rel.log().mean(dim=(1, 2, 3), keepdim=True).exp()
-        return scale.clamp_min(1e-3).view(-1, 1, 1, 1) * rel  # the bins start at 0: keep depth > 0
+            return depth_from_sigmoid(full_precision(disp), None if scale is None else full_precision(scale),
+                                      self.config)
 
     def depth_forward(self, images: torch.Tensor) -> dict:
         """images (N, 3, H, W) in [0, 1] -> {("disp", s), ("depth", 0, s) full-res metres, "scale", ...}."""

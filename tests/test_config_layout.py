@@ -1,10 +1,9 @@
 """The config's layout: the paper's fields at the top of each section, the CPU recipe's switches under ``recipe``, the
-diagnostic knobs under ``diagnostics`` (mi_lib/config/schema.py); the flat keys of before the split migrated by one table
-(``LEGACY_KEYS``) wherever they are set; each network built from the config by keyword; each diagnostic knob doing
-what its comment says."""
+diagnostic knobs under ``diagnostics`` (mi_lib/config/schema.py); one spelling per key (a flat key of before the split
+is refused, naming the key now); configs saved before the split migrated when read, by one function; each network
+built from the config by keyword; each diagnostic knob doing what its comment says."""
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import pytest
@@ -14,10 +13,9 @@ import yaml
 import mi_lib
 import mi_lib.config
 from mi_lib.checkpoint import build_model, load_checkpoint
-from mi_lib.config.schema import LEGACY_KEYS, Config
-from mi_lib.config.schema import SUBSECTIONS
+from mi_lib.config.schema import SUBSECTIONS, Config
 from mi_lib.config.loading import (apply_overrides, config_from_dict, config_to_dict, get_key, list_config_files,
-                                   load_config_file, resolve)
+                                   load_config_file, migrate_saved_config, resolve)
 from mi_lib.networks.pose_corr import CorrelationPoseEncoder
 from mi_lib.networks.resnet_encoder import ResnetEncoder
 from mi_lib.networks.scale_net import ScaleCNN, ScaleNet, ScaleRegressor
@@ -34,53 +32,51 @@ def _flat(d: dict, prefix: str = "") -> dict:
     return out
 
 
-# ------------------------------------------------------------------------------------------- the migration table
-def test_every_field_of_a_sub_section_has_its_flat_key_and_nothing_else_does():
-    nested = [k for k in _flat(config_to_dict(Config())) if k.count(".") == 2]
-    assert sorted(LEGACY_KEYS.values()) == sorted(nested) and len(nested) == 14
-    for old, new in LEGACY_KEYS.items():
-        sec, sub, name = new.split(".")
-        assert old == f"{sec}.{name}" and sub in SUBSECTIONS
+# ------------------------------------------------------------------------------ one spelling, and the migration
+#: the 14 fields of the sub-sections, written out (not derived from the code under test)
+NESTED = {"model.recipe.pose_encoder", "model.recipe.init_depth", "model.recipe.v1_multiscale",
+          "model.recipe.rel_normalize", "model.recipe.scale_fc_act", "model.diagnostics.pose_zero_init",
+          "model.diagnostics.pose_rot_scale", "model.diagnostics.pose_trans_scale", "model.diagnostics.pose_width",
+          "model.diagnostics.oracle_pose", "train.recipe.pose_stage_steps", "train.diagnostics.pose_lr_mult",
+          "train.diagnostics.warmup_steps", "data.diagnostics.val_frames_per_scene"}
 
 
-@pytest.mark.parametrize("old", sorted(LEGACY_KEYS))
-def test_a_flat_key_sets_reads_and_writes_the_nested_field(old):
-    new = LEGACY_KEYS[old]
+def _flat_name(key: str) -> str:
+    sec, _, name = key.split(".")
+    return f"{sec}.{name}"
+
+
+def test_the_sub_sections_hold_exactly_the_recipe_and_diagnostic_fields():
+    assert {k for k in _flat(config_to_dict(Config())) if k.count(".") == 2} == NESTED
+
+
+@pytest.mark.parametrize("new", sorted(NESTED))
+def test_a_flat_key_is_refused_with_its_name_now(new):
+    """One spelling: ``--set``, presets and YAML files use the nested key; the flat one of before the split is a
+    ValueError naming the key to use (no alias that reads or writes the nested field)."""
+    with pytest.raises(ValueError, match=f"is spelled {new.replace('.', '[.]')}"):
+        apply_overrides(Config(), {_flat_name(new): get_key(Config(), new)})
+    with pytest.raises(ValueError, match="is spelled"):
+        config_from_dict({new.split(".")[0]: {new.split(".")[2]: get_key(Config(), new)}})
     sec, sub, name = new.split(".")
-    default = get_key(Config(), new)
-    strings = {"pose_encoder": "correlation", "scale_fc_act": "leaky"}
-    value = strings[name] if isinstance(default, str) else (not default if isinstance(default, bool) else default + 3)
-    a, b = apply_overrides(Config(), {old: value}), apply_overrides(Config(), [f"{new}={value}"])
-    assert a == b and get_key(a, new) == value != default
-    assert getattr(getattr(a, sec), name) == value == getattr(getattr(getattr(a, sec), sub), name)  # attribute
-    c = Config()
-    setattr(getattr(c, sec), name, value)  # writing the flat attribute writes the nested field
-    assert c == a and name not in vars(getattr(c, sec))
-
-
-def test_the_constructors_and_dataclasses_replace_take_the_flat_names_too():
-    m = resolve("full").model
-    n = dataclasses.replace(m, rel_min=0.2, rel_normalize=True)  # as notebook 05's check does
-    assert (n.rel_min, n.recipe.rel_normalize, m.recipe.rel_normalize) == (0.2, True, False)  # m unchanged
-    assert mi_lib.config.schema.ModelConfig(init_depth=2.5).recipe.init_depth == 2.5
-    assert mi_lib.config.schema.TrainConfig(warmup_steps=3) == apply_overrides(Config(), {"train.warmup_steps": 3}).train
+    assert not hasattr(getattr(Config(), sec), name)  # no flat attribute either
     with pytest.raises(TypeError):
-        mi_lib.config.schema.DataConfig(init_depth=1.0)  # a model key is not a data key
+        type(getattr(Config(), sec))(**{name: get_key(Config(), new)})
 
 
-def test_old_flat_files_and_new_nested_files_give_one_config(tmp_path):
-    flat = {"preset": "full,tiny", "model": {"init_depth": 2.5, "pose_width": 8, "oracle_pose": True},
-            "train": {"pose_stage_steps": 30, "warmup_steps": 4}, "data": {"val_frames_per_scene": 7}}
-    cfg = config_from_dict(flat)
-    assert (cfg.model.recipe.init_depth, cfg.model.diagnostics.pose_width, cfg.model.diagnostics.oracle_pose) == \
-        (2.5, 8, True)
-    assert (cfg.train.recipe.pose_stage_steps, cfg.train.diagnostics.warmup_steps) == (30, 4)
-    assert cfg.data.diagnostics.val_frames_per_scene == 7
-    saved = config_to_dict(cfg)
-    assert saved["model"]["recipe"]["init_depth"] == 2.5 and "init_depth" not in saved["model"]
-    assert config_from_dict(saved) == cfg
-    (tmp_path / "flat.yaml").write_text(yaml.safe_dump(flat))
-    assert resolve(None, str(tmp_path / "flat.yaml")) == resolve(None, str(_dump(tmp_path, saved)))
+def test_migrate_saved_config_moves_each_flat_field_into_its_sub_section():
+    flat = {"preset": "full,tiny", "model": {"width": 16, "init_depth": 2.5, "pose_width": 8, "oracle_pose": True},
+            "train": {"lr": 0.5, "pose_stage_steps": 30, "warmup_steps": 4}, "data": {"val_frames_per_scene": 7}}
+    want = {"preset": "full,tiny",
+            "model": {"width": 16, "recipe": {"init_depth": 2.5}, "diagnostics": {"pose_width": 8, "oracle_pose": True}},
+            "train": {"lr": 0.5, "recipe": {"pose_stage_steps": 30}, "diagnostics": {"warmup_steps": 4}},
+            "data": {"diagnostics": {"val_frames_per_scene": 7}}}
+    assert migrate_saved_config(flat) == want
+    assert migrate_saved_config(want) == want  # today's layout comes back equal
+    cfg = config_from_dict(migrate_saved_config(flat))
+    assert (cfg.model.recipe.init_depth, cfg.model.diagnostics.pose_width, cfg.train.diagnostics.warmup_steps) == \
+        (2.5, 8, 4)
+    assert config_from_dict(config_to_dict(cfg)) == cfg
 
 
 def _dump(tmp_path, d) -> Path:
@@ -100,15 +96,16 @@ def test_a_base_file_s_sub_sections_are_updated_key_by_key(tmp_path):
 
 @pytest.mark.parametrize("name", SHIPPED)
 def test_shipped_checkpoint_configs_in_the_old_layout_load_as_their_values(name):
-    """config.yaml and the config inside model.pt (flat, written before the split) give the same Config, every old
-    value in its new place."""
+    """config.yaml and the config inside model.pt (flat, written before the split) give the same Config once migrated,
+    every old value in its new place."""
     old = yaml.safe_load((CKPTS / name / "config.yaml").read_text())
-    cfg = config_from_dict(old)
-    assert cfg == config_from_dict(load_checkpoint(CKPTS / name / "model.pt")["config"])
+    cfg = config_from_dict(migrate_saved_config(old))
+    assert cfg == config_from_dict(migrate_saved_config(load_checkpoint(CKPTS / name / "model.pt")["config"]))
+    nested = {_flat_name(k): k for k in NESTED}
     for key, value in _flat(old).items():
         if key != "preset":
             want = tuple(value) if isinstance(value, list) else value
-            assert get_key(cfg, key) == want, key
+            assert get_key(cfg, nested.get(key, key)) == want, key
 
 
 def test_the_paper_is_the_default_and_no_shipped_file_sets_a_diagnostic():
@@ -119,7 +116,7 @@ def test_the_paper_is_the_default_and_no_shipped_file_sets_a_diagnostic():
             if part is not None:
                 assert part == type(part)(), (sec, sub)  # the defaults: the paper's choices
     files = [load_config_file(n) for n in list_config_files()]
-    files += [yaml.safe_load((CKPTS / n / "config.yaml").read_text()) for n in SHIPPED]
+    files += [migrate_saved_config(yaml.safe_load((CKPTS / n / "config.yaml").read_text())) for n in SHIPPED]
     for d in files:
         cfg = config_from_dict(d)
         assert cfg.model.diagnostics == type(cfg.model.diagnostics)()
@@ -193,7 +190,7 @@ def test_oracle_pose_gives_the_gt_poses_to_the_model_and_leaves_the_pose_network
     ds = SyntheticDataset("train", num_scenes=1, frames_per_scene=4, height=64, width=64, mode="handheld",
                           frame_ids=(0, -1, 1), num_scales=4, seed=1)
     batch = torch.utils.data.default_collate([{k: v for k, v in ds[i].items() if k != "scene"} for i in (0, 1)])
-    cfg = resolve("full", overrides={"model.width": 8, "model.oracle_pose": True})
+    cfg = resolve("full", overrides={"model.width": 8, "model.diagnostics.oracle_pose": True})
     assert oracle_poses(batch, resolve("full")) is None
     model = build_model(cfg).train()
     monkeypatch.setattr(model.pose_net, "forward", lambda *a, **k: pytest.fail("the pose network ran"))

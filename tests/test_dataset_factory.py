@@ -18,7 +18,7 @@ def former_synthetic_branch(cfg, split):
     d, m = cfg.data, cfg.model
     train = split == "train"
     n = d.num_scenes if train else d.val_scenes
-    frames = d.frames_per_scene if train or not d.val_frames_per_scene else d.val_frames_per_scene
+    frames = d.frames_per_scene if train or not d.diagnostics.val_frames_per_scene else d.diagnostics.val_frames_per_scene
     return SyntheticDataset(split=split, num_scenes=n, frames_per_scene=frames, height=d.height, width=d.width,
                             mode=d.mode, frame_ids=tuple(m.frame_ids), num_scales=len(m.scales),
                             color_aug=d.color_aug and train, flip=d.flip and train, seed=cfg.train.seed,
@@ -34,7 +34,7 @@ def assert_same_samples(a, b):
             assert torch.equal(sa[k], sb[k]) if torch.is_tensor(sa[k]) else sa[k] == sb[k], (i, k)
 
 
-@pytest.mark.parametrize("overrides", [{}, {"data.val_frames_per_scene": 6, "data.mode": "mav",
+@pytest.mark.parametrize("overrides", [{}, {"data.diagnostics.val_frames_per_scene": 6, "data.mode": "mav",
                                             "train.seed": 7, "model.frame_ids": [0, -2, 2]}])
 @pytest.mark.parametrize("split", ["train", "val", "test"])
 def test_synthetic_from_config_equals_the_former_branch(split, overrides):

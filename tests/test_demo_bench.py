@@ -112,7 +112,7 @@ def test_ablation_cli_trains_rows_on_one_budget_and_prints_the_table(tmp_path, c
     cfg = tmp_path / "small.yaml"
     cfg.write_text("base: demo_synthetic\n"
                    "data: {num_scenes: 1, frames_per_scene: 6, val_scenes: 1}\n"
-                   "train: {max_steps: 2, pose_stage_steps: 1, val_every: -1, log_every: 1}\n")
+                   "train: {max_steps: 2, recipe: {pose_stage_steps: 1}, val_every: -1, log_every: 1}\n")
     rc = ablation.main(["--config", str(cfg), "--presets", "monodepth2,full", "--out", str(tmp_path / "abl"),
                         "--eval-samples", "2"])
     out = capsys.readouterr().out

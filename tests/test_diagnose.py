@@ -56,7 +56,7 @@ def test_median_scaled_matches_each_images_gt_median():
 
 
 def test_the_gt_depth_explains_the_frames_better_than_a_constant():
-    cfg = resolve("full,tiny", "demo_synthetic", ["data.val_scenes=1", "data.val_frames_per_scene=6"])
+    cfg = resolve("full,tiny", "demo_synthetic", ["data.val_scenes=1", "data.diagnostics.val_frames_per_scene=6"])
     test = make_dataset(cfg, "test")
     batch = next(D._batches(test, 4))
     gt = batch["depth_gt"]
@@ -101,7 +101,7 @@ def test_the_ablation_table_carries_both_references_and_the_diagnostic_columns()
 def test_a_split_without_source_frames_gets_the_depth_diagnostics_only():
     """NYUv2's labelled test images have no neighbours and no poses: depth, dependence and sigmoid, no pose."""
     from mi_lib.evaluate.diagnose import layout_prior
-    cfg = resolve("full,tiny", "demo_synthetic", ["data.val_scenes=1", "data.val_frames_per_scene=6"])
+    cfg = resolve("full,tiny", "demo_synthetic", ["data.val_scenes=1", "data.diagnostics.val_frames_per_scene=6"])
     test = make_dataset(cfg, "test")
 
     class Singles(torch.utils.data.Dataset):

@@ -148,7 +148,7 @@ def test_probe_data():
     from mi_lib.lessons import n05_scale_probe as probe
     cfg = probe.probe_config(rooms=2, frames=8)
     m = cfg.model
-    assert m.oracle_pose and m.rel_normalize and m.scale_head == "log" and m.scale_fc_act == "leaky"
+    assert m.diagnostics.oracle_pose and m.recipe.rel_normalize and m.scale_head == "log" and m.recipe.scale_fc_act == "leaky"
     assert cfg.train.gamma == 0.0 and cfg.data.num_scenes == 2
     train, plain, test = probe.probe_datasets(cfg, test_rooms=3)
     assert cfg.data.color_aug  # left unchanged

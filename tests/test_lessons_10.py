@@ -12,6 +12,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from mi_lib.data.loader import make_dataset  # noqa: E402
 from mi_lib.lessons import n10_failures as L  # noqa: E402
+from mi_lib.model import gt_poses  # noqa: E402
 from mi_lib.lessons.widgets import figure_widget  # noqa: E402
 
 
@@ -27,21 +28,21 @@ def small():
     cfg = L.small_config(overrides={"data.num_scenes": 1, "data.frames_per_scene": 6})
     ds = make_dataset(cfg, "train")
     batch = L.batch_of(ds, [0, 2])
-    return cfg, batch, L.gt_poses(batch)
+    return cfg, batch, gt_poses(batch)
 
 
 def test_batch_of_and_gt_poses(small):
     _, batch, T = small
     assert "scene" not in batch and batch[("color", 0, 0)].shape[0] == batch["depth_gt"].shape[0] == 2
     assert set(T) == {-1, 1} and all(T[f] is batch[("T_gt", f)] and T[f].shape == (2, 4, 4) for f in T)
-    assert set(L.gt_poses(batch, frame_ids=(0, 1))) == {1}
+    assert set(gt_poses(batch, frame_ids=(0, 1))) == {1}
 
 
 def test_small_config_keeps_the_recipe():
     cfg = L.small_config()
-    assert cfg.model.init_depth == 2.5 and cfg.model.v1_multiscale and cfg.model.pose_encoder == "correlation"
+    assert cfg.model.recipe.init_depth == 2.5 and cfg.model.recipe.v1_multiscale and cfg.model.recipe.pose_encoder == "correlation"
     assert (cfg.data.num_scenes, cfg.data.frames_per_scene, cfg.data.color_aug, cfg.data.flip) == (4, 12, False, False)
-    assert L.small_config(overrides={"model.init_depth": 0.0}).model.init_depth == 0.0
+    assert L.small_config(overrides={"model.recipe.init_depth": 0.0}).model.recipe.init_depth == 0.0
 
 
 def test_draw_free_depth(small):

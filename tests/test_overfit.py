@@ -1,6 +1,6 @@
 """The classic overfit-one-batch check: the model, the loss and the optimiser step together can fit one fixed batch.
 
-With the GT relative poses (``model.oracle_pose``: only the depth has to be learned, so the check is about the depth
+With the GT relative poses (``model.diagnostics.oracle_pose``: only the depth has to be learned, so the check is about the depth
 network, Eq. 2-4 and the loss), 60 steps of :func:`mi_lib.train.step.train_step` on one batch of two synthetic
 frames lower the photometric loss (Eq. 1, 3; auto-masking off) below half its first value (measured: 0.099 ->
 0.031, x0.31). A broken gradient path (a detach, a wrong warp, a frozen decoder) leaves it near its start.
@@ -25,7 +25,7 @@ def test_sixty_steps_on_one_batch_halve_the_photometric_loss():
     samples = [ds[i] for i in (0, 1)]
     batch = {k: torch.stack([s[k] for s in samples]) for k in samples[0] if isinstance(samples[0][k], torch.Tensor)}
     cfg = resolve("full,tiny", "demo_synthetic", {"data.height": 64, "data.width": 96, "model.frame_ids": [0, -2, 2],
-                                                  "model.oracle_pose": True, "train.automask": False})
+                                                  "model.diagnostics.oracle_pose": True, "train.automask": False})
     torch.manual_seed(0)
     model = build_model(cfg).train()
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)

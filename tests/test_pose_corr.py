@@ -1,4 +1,4 @@
-"""The cost-volume pose encoder (``model.pose_encoder = "correlation"``): known answers, shapes, gradients."""
+"""The cost-volume pose encoder (``model.recipe.pose_encoder = "correlation"``): known answers, shapes, gradients."""
 import pytest
 import torch
 
@@ -65,5 +65,5 @@ def test_residual_pose_net_with_correlation_encoder_trains():
 
 
 def test_config_switch_builds_the_correlation_encoder():
-    m = MonoIndoor(resolve("full,tiny", None, ["model.pose_encoder=correlation"]).model)
+    m = MonoIndoor(resolve("full,tiny", None, ["model.recipe.pose_encoder=correlation"]).model)
     assert isinstance(m.pose_net.encoder, CorrelationPoseEncoder)

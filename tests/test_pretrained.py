@@ -152,7 +152,7 @@ def test_every_paper_config_is_imagenet_initialised_and_cpu_recipes_are_not():
     assert len(paper) == 17  # 15 + the two plain Monodepth2 rows (nyu_, euroc_monodepth2_plain)
     for n in paper:
         m = resolve(None, n).model
-        assert m.pretrained and m.width == 64 and m.num_layers == 18 and m.pose_encoder == "resnet", n
+        assert m.pretrained and m.width == 64 and m.num_layers == 18 and m.recipe.pose_encoder == "resnet", n
     for n in CPU_RECIPES:
         assert not resolve(None, n).model.pretrained, n
 

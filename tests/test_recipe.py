@@ -1,4 +1,4 @@
-"""The CPU training-recipe switches: ``model.init_depth`` (disparity bias start), ``model.v1_multiscale``, the pose
+"""The CPU training-recipe switches: ``model.recipe.init_depth`` (disparity bias start), ``model.recipe.v1_multiscale``, the pose
 heads' output factors, spread validation and fixed-size validation/test rooms."""
 import pytest
 import torch
@@ -27,7 +27,7 @@ def _model(*overrides):
 
 @pytest.mark.parametrize("df", [True, False])
 def test_init_depth_sets_the_starting_depth(batch, df):
-    over = ["model.init_depth=2.5"] + ([] if df else ["model.depth_factorization=false"])
+    over = ["model.recipe.init_depth=2.5"] + ([] if df else ["model.depth_factorization=false"])
     m = _model(*over).eval()
     c = m.config
     sigma0 = m.init_depth_bias(2.5)
@@ -45,7 +45,7 @@ def test_init_depth_sets_the_starting_depth(batch, df):
 
 
 def test_v1_multiscale_equals_default_at_scale_0(batch):
-    m = _model("model.init_depth=2.5")
+    m = _model("model.recipe.init_depth=2.5")
     out = m(batch)
     torch.manual_seed(1)
     a = losses.total(batch, out, scales=(0,))
@@ -56,7 +56,7 @@ def test_v1_multiscale_equals_default_at_scale_0(batch):
 
 
 def test_v1_multiscale_model_and_loss(batch):
-    m = _model("model.init_depth=2.5", "model.v1_multiscale=true")
+    m = _model("model.recipe.init_depth=2.5", "model.recipe.v1_multiscale=true")
     out = m(batch)
     B, _, H, W = batch[("color", 0, 0)].shape
     for s in m.scales:
@@ -101,7 +101,7 @@ def test_v1_multiscale_widens_the_basin():
 
 
 def test_pose_output_factors_reach_the_model_heads():
-    cfg = resolve("full", overrides={"model.width": 8, "model.pose_rot_scale": 0.003, "model.pose_trans_scale": 0.05})
+    cfg = resolve("full", overrides={"model.width": 8, "model.diagnostics.pose_rot_scale": 0.003, "model.diagnostics.pose_trans_scale": 0.05})
     net = build_model(cfg).pose_net
     heads = [net.decoder, *net.residual_decoders]
     assert [(h.rot_scale, h.trans_scale) for h in heads] == [(0.003, 0.05)] * len(heads) and len(heads) == 2
@@ -130,9 +130,9 @@ def test_validation_samples_are_spread_over_the_split():
 
 def test_val_frames_per_scene_keeps_the_test_split_fixed():
     over = {"data.height": 64, "data.width": 64, "data.num_scenes": 3, "data.frames_per_scene": 4,
-            "data.val_scenes": 2, "data.val_frames_per_scene": 7}
+            "data.val_scenes": 2, "data.diagnostics.val_frames_per_scene": 7}
     cfg = resolve("full", overrides=over)
     assert len(make_dataset(cfg, "train")) == 3 * (4 - 2)  # frame ids (0, -1, 1): 2 targets per scene
     assert len(make_dataset(cfg, "test")) == len(make_dataset(cfg, "val")) == 2 * (7 - 2)
-    cfg0 = resolve("full", overrides={**over, "data.val_frames_per_scene": 0})
+    cfg0 = resolve("full", overrides={**over, "data.diagnostics.val_frames_per_scene": 0})
     assert len(make_dataset(cfg0, "test")) == 2 * (4 - 2)  # 0: same as the training rooms

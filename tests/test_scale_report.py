@@ -1,5 +1,5 @@
 """Depth-factorization diagnostics (mi_lib.experiments.scale_report) and the switches that keep the scale network learnable
-(``model.scale_fc_act``, ``model.rel_normalize``, the heads' ``init_scale``), against known answers."""
+(``model.recipe.scale_fc_act``, ``model.recipe.rel_normalize``, the heads' ``init_scale``), against known answers."""
 from __future__ import annotations
 
 import math
@@ -17,7 +17,9 @@ from mi_lib.experiments.scale_report import format_scale_report, head_health
 
 def _model(**over):
     torch.manual_seed(0)
-    cfg = resolve("full,tiny", None, {"data.height": 64, "data.width": 96, **{f"model.{k}": v for k, v in over.items()}})
+    recipe = {"scale_fc_act", "rel_normalize", "init_depth"}  # the CPU recipe's switches, in model.recipe
+    keys = {k: f"model.recipe.{k}" if k in recipe else f"model.{k}" for k in over}
+    cfg = resolve("full,tiny", None, {"data.height": 64, "data.width": 96, **{keys[k]: v for k, v in over.items()}})
     return MonoIndoor(cfg.model)
 
 

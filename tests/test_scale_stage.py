@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from mi_lib.checkpoint import load_model, load_pretrained
+from mi_lib.config.loading import get_key
 from mi_lib.experiments.scale_stage import STAGE_SWITCHES, main, scale_model, stage_config, train_scale
 from mi_lib.train.run import seed_everything
 
@@ -22,10 +23,9 @@ def _tiny(cfg):
 def test_stage_config_sets_the_switches(shipped):
     cfg = _tiny(shipped[1])
     for key, v in STAGE_SWITCHES.items():
-        sec, name = key.split(".")
-        assert getattr(getattr(cfg, sec), name) == v
+        assert get_key(cfg, key) == v, key
     assert cfg.train.gamma == 0.0 and cfg.data.num_scenes == 1 and cfg.data.frames_per_scene == 6
-    assert shipped[1].model.oracle_pose is False  # the input config is not modified
+    assert shipped[1].model.diagnostics.oracle_pose is False  # the input config is not modified
 
 
 def test_scale_model_freezes_the_trained_shape_and_trains_a_fresh_scale_net(shipped):
@@ -72,7 +72,7 @@ def test_cli_writes_a_loadable_run_without_the_oracle_pose(tmp_path, capsys):
     for name in ("last.pt", "log.csv", "config.yaml", "command.txt"):
         assert (out / name).is_file()
     model, cfg = load_model(tmp_path / "exported" / "model.pt")
-    assert cfg.model.oracle_pose is False and cfg.model.rel_normalize and cfg.model.scale_head == "log"
+    assert cfg.model.diagnostics.oracle_pose is False and cfg.model.recipe.rel_normalize and cfg.model.scale_head == "log"
     assert "--steps 2" in (tmp_path / "exported" / "command.txt").read_text()
     assert main(["--shipped", "full", "--out", str(tmp_path / "x"), "--steps", "0"]) == 2
     assert "must be positive" in capsys.readouterr().err

@@ -62,7 +62,7 @@ def test_each_shipped_seed_is_the_recipe_with_its_seed_through_both_stages(world
         assert cfg.train.seed == seed and cfg.train.init_pose_from.endswith(f"seed{seed}/{row}/stage1/last.pt")
         log, log1 = read_log(run / "log.csv"), read_log(run / "log_stage1.csv")
         assert int(log[-1]["step"]) == recipe.train.max_steps, row
-        assert int(log1[-1]["step"]) == recipe.train.pose_stage_steps, row
+        assert int(log1[-1]["step"]) == recipe.train.recipe.pose_stage_steps, row
 
 
 @pytest.mark.slow

@@ -24,7 +24,7 @@ def test_shipped_checkpoint_matches_the_recipe(name):
     step = torch.load(shipped_checkpoint(name), weights_only=True)["step"]
     log, log1 = read_log(folder / "log.csv"), read_log(folder / "log_stage1.csv")
     assert step == recipe.train.max_steps == int(log[-1]["step"])
-    assert int(log1[-1]["step"]) == recipe.train.pose_stage_steps  # the pose stage it started from
+    assert int(log1[-1]["step"]) == recipe.train.recipe.pose_stage_steps  # the pose stage it started from
     assert cfg.train.init_pose_from  # stage 2 started from a pose network
     cmd = (folder / "command.txt").read_text()
     assert f"--preset {name},tiny" in cmd and "train.init_pose_from=" in cmd
@@ -40,8 +40,8 @@ def test_full_metric_is_the_shipped_full_after_the_scale_stage():
     for name in ("depth_encoder", "depth_decoder", "pose_net"):
         a, b = getattr(metric, name).state_dict(), getattr(full, name).state_dict()
         assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a), name
-    assert mcfg.model.rel_normalize and mcfg.model.scale_head == "log" and mcfg.model.scale_fc_act == "leaky"
-    assert mcfg.model.oracle_pose is False  # the GT poses were the stage's anchor, not part of the model
+    assert mcfg.model.recipe.rel_normalize and mcfg.model.scale_head == "log" and mcfg.model.recipe.scale_fc_act == "leaky"
+    assert mcfg.model.diagnostics.oracle_pose is False  # the GT poses were the stage's anchor, not part of the model
     assert "mi_lib.experiments.scale_stage --shipped full" in (folder / "command.txt").read_text()
     assert all(b["step"] > a["step"] for a, b in zip(read_log(folder / "log.csv"), read_log(folder / "log.csv")[1:]))
 
@@ -78,5 +78,5 @@ def test_handheld_rows_are_the_recipe_on_the_handheld_world(name):
     log, log1 = read_log(folder / "log.csv"), read_log(folder / "log_stage1.csv")
     step = torch.load(shipped_checkpoint(f"handheld_{name}"), weights_only=True)["step"]
     assert step == recipe.train.max_steps == int(log[-1]["step"])
-    assert int(log1[-1]["step"]) == recipe.train.pose_stage_steps
+    assert int(log1[-1]["step"]) == recipe.train.recipe.pose_stage_steps
     assert "--set data.mode=handheld" in (folder / "command.txt").read_text()

@@ -62,7 +62,7 @@ def test_warmup_factor_known_answers():
 
 
 def test_warmup_ramps_the_logged_lr_then_follows_the_schedule(tmp_path):
-    cfg = _cfg(tmp_path, "w", **{"train.max_steps": 6, "train.lr": 1e-3, "train.warmup_steps": 4})
+    cfg = _cfg(tmp_path, "w", **{"train.max_steps": 6, "train.lr": 1e-3, "train.diagnostics.warmup_steps": 4})
     train(cfg, progress=False)
     lrs = [r["lr"] for r in read_log(tmp_path / "w" / "log.csv")]
     assert lrs == pytest.approx([2.5e-4, 5e-4, 7.5e-4, 1e-3, 1e-3, 1e-3])
@@ -71,7 +71,7 @@ def test_warmup_ramps_the_logged_lr_then_follows_the_schedule(tmp_path):
 
 
 def test_warmup_resumes_exactly(tmp_path):
-    kw = {"train.lr": 1e-3, "train.warmup_steps": 3}
+    kw = {"train.lr": 1e-3, "train.diagnostics.warmup_steps": 3}
     full = train(_cfg(tmp_path, "a", **{"train.max_steps": 4}, **kw), progress=False)
     train(_cfg(tmp_path, "b", **{"train.max_steps": 2}, **kw), progress=False)
     resumed = train(_cfg(tmp_path, "b", **{"train.max_steps": 4}, **kw), progress=False)
@@ -165,9 +165,9 @@ def test_init_pose_from_copies_the_pose_network_only(tmp_path):
 
 
 def test_pose_stage_steps_runs_both_stages_as_the_two_commands_do(tmp_path):
-    """train.pose_stage_steps=N in one run == a run of N steps, then a run with train.init_pose_from=<its last.pt>
+    """train.recipe.pose_stage_steps=N in one run == a run of N steps, then a run with train.init_pose_from=<its last.pt>
     (the two commands of mi_lib/checkpoints/README.md), weight for weight; re-running resumes without retraining."""
-    one = train(_cfg(tmp_path, "one", **{"train.max_steps": 2, "train.pose_stage_steps": 2}), progress=False)
+    one = train(_cfg(tmp_path, "one", **{"train.max_steps": 2, "train.recipe.pose_stage_steps": 2}), progress=False)
     train(_cfg(tmp_path, "s1", **{"train.max_steps": 2}), progress=False)
     two = train(_cfg(tmp_path, "s2", **{"train.max_steps": 2,
                                           "train.init_pose_from": str(tmp_path / "s1" / "last.pt")}), progress=False)
@@ -180,7 +180,7 @@ def test_pose_stage_steps_runs_both_stages_as_the_two_commands_do(tmp_path):
     saved = yaml.safe_load((tmp_path / "one" / "config.yaml").read_text())["train"]
     assert saved["init_pose_from"] == str(tmp_path / "one" / "stage1" / "last.pt")
     stamp = (tmp_path / "one" / "stage1" / "last.pt").stat().st_mtime_ns
-    again = train(_cfg(tmp_path, "one", **{"train.max_steps": 2, "train.pose_stage_steps": 2}), progress=False)
+    again = train(_cfg(tmp_path, "one", **{"train.max_steps": 2, "train.recipe.pose_stage_steps": 2}), progress=False)
     assert (tmp_path / "one" / "stage1" / "last.pt").stat().st_mtime_ns == stamp  # finished stage 1 not re-run
     assert again["step"] == 2 and all(torch.equal(a[k], v) for k, v in again["model"].state_dict().items())
     from mi_lib.checkpoint import export_checkpoint
@@ -190,14 +190,14 @@ def test_pose_stage_steps_runs_both_stages_as_the_two_commands_do(tmp_path):
 
 
 def test_pose_stage_stopped_early_does_not_start_stage_two(tmp_path):
-    cfg = _cfg(tmp_path, "one", **{"train.max_steps": 2, "train.pose_stage_steps": 3, "train.max_minutes": 1e-9})
+    cfg = _cfg(tmp_path, "one", **{"train.max_steps": 2, "train.recipe.pose_stage_steps": 3, "train.max_minutes": 1e-9})
     s = train(cfg, progress=False)
     assert s["stopped"] == "time budget" and s["checkpoint"] == str(tmp_path / "one" / "stage1" / "last.pt")
     assert s["pose_stage"] and not (tmp_path / "one" / "last.pt").exists()
 
 
 def test_cli_exports_nothing_when_the_pose_stage_stopped_early(tmp_path, capsys):
-    sets = [f"{k}={v}" for k, v in TINY.items()] + ["train.pose_stage_steps=3", "train.max_minutes=1e-9"]
+    sets = [f"{k}={v}" for k, v in TINY.items()] + ["train.recipe.pose_stage_steps=3", "train.max_minutes=1e-9"]
     rc = main(["--preset", "full", "--out", str(tmp_path / "run"), "--set", *sets, "--export", str(tmp_path / "exp")])
     err = capsys.readouterr().err
     assert rc == 0 and "pose stage stopped early" in err and not (tmp_path / "exp").exists()

@@ -30,7 +30,7 @@ def _hand_step(model, batch, optimizer, cfg):
     t, m = cfg.train, cfg.model
     outputs = model(batch, compute_source_depth=t.gamma > 0)
     terms = L.total(batch, outputs, frame_ids=m.frame_ids, scales=m.scales, tau=t.tau, gamma=t.gamma, alpha=t.alpha,
-                    per_pixel_min=t.min_reprojection, automask=t.automask, v1_multiscale=m.v1_multiscale,
+                    per_pixel_min=t.min_reprojection, automask=t.automask, v1_multiscale=m.recipe.v1_multiscale,
                     consistency_frame=t.consistency_frame)
     optimizer.zero_grad(set_to_none=True)
     terms["loss"].backward()
@@ -41,7 +41,7 @@ def _hand_step(model, batch, optimizer, cfg):
 @pytest.mark.parametrize("gamma", [0.05, 0.0])  # 0: no depth-consistency term, no source depth computed
 def test_train_step_is_the_hand_written_step(gamma):
     loss = {"train.alpha": 0.6, "train.tau": 0.01, "train.min_reprojection": False, "train.automask": False,
-            "model.v1_multiscale": True, "train.consistency_frame": "target"}  # not the defaults: the step must
+            "model.recipe.v1_multiscale": True, "train.consistency_frame": "target"}  # not the defaults: the step must
     # pass cfg's, not losses.total's
     cfg = resolve("full", overrides={**SMALL, **loss, "train.gamma": gamma, "train.lr": 1e-3})
     mine, batch = _model_and_batch(cfg)
@@ -94,7 +94,7 @@ def _paper_rate(k: int, spe: int, warmup: int) -> float:
 
 @pytest.mark.parametrize("warmup", [0, 30])
 def test_lr_at_is_the_warmup_then_the_paper_decay_at_every_step(warmup):
-    cfg = resolve("full", overrides={"train.warmup_steps": warmup})
+    cfg = resolve("full", overrides={"train.diagnostics.warmup_steps": warmup})
     spe = 7
     assert cfg.train.epochs == 40
     for k in range(40 * spe):
@@ -109,7 +109,7 @@ def _two_groups(lr=1e-3, pose_lr=5e-4):
 
 
 def test_step_schedule_writes_every_group_at_every_step():
-    cfg = resolve("full", overrides={"train.lr": 1e-3, "train.lr_decay_epochs": [2, 3], "train.warmup_steps": 8})
+    cfg = resolve("full", overrides={"train.lr": 1e-3, "train.lr_decay_epochs": [2, 3], "train.diagnostics.warmup_steps": 8})
     opt, spe = _two_groups(), 4
     schedule = StepSchedule(opt, cfg, spe)
     assert schedule.base_lrs == [1e-3, 5e-4] and [g["initial_lr"] for g in opt.param_groups] == [1e-3, 5e-4]
@@ -132,7 +132,7 @@ def _lambdalr(opt, cfg, epochs: int):
 
 @pytest.mark.parametrize("epoch", [0, 1, 3])
 def test_schedule_state_is_the_lambdalr_checkpoint_layout_both_ways(epoch):
-    cfg = resolve("full", overrides={"train.lr": 1e-3, "train.lr_decay_epochs": [1, 3], "train.warmup_steps": 2})
+    cfg = resolve("full", overrides={"train.lr": 1e-3, "train.lr_decay_epochs": [1, 3], "train.diagnostics.warmup_steps": 2})
     spe = 5
     old = _lambdalr(_two_groups(), cfg, epoch)
     new = StepSchedule(_two_groups(), cfg, spe)
@@ -159,7 +159,7 @@ def test_the_trainer_logs_the_schedule_at_every_step(tmp_path):
     over = {"data.height": 64, "data.width": 64, "data.num_scenes": 2, "data.frames_per_scene": 6,
             "data.val_scenes": 1, "train.batch_size": 2, "train.log_every": 1, "train.ckpt_every": 1000,
             "model.width": 8, "train.threads": 1, "train.val_every": -1, "train.max_steps": 10, "train.lr": 1e-3,
-            "train.warmup_steps": 6, "train.lr_decay_epochs": [1], "train.out_dir": str(tmp_path / "run")}
+            "train.diagnostics.warmup_steps": 6, "train.lr_decay_epochs": [1], "train.out_dir": str(tmp_path / "run")}
     cfg = resolve("full", overrides=over)
     train(cfg, progress=False)
     rows = read_log(tmp_path / "run" / "log.csv")

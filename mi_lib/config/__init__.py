@@ -13,13 +13,13 @@ the paper's, so ``Config()`` is the paper:
 * ``diagnostics`` (``model.diagnostics.*``, ``train.diagnostics.*``, ``data.diagnostics.*``): knobs of diagnostic
   runs that no shipped config sets (their results, mostly negative, are in ``mi_lib/checkpoints/README.md``).
 
-The flat spellings of before the split (``model.init_depth``, ``train.warmup_steps``, ...) stay valid: keys are
-migrated by :data:`LEGACY_KEYS` wherever they are set (``--set``, presets, YAML files, checkpoints' saved configs),
-and ``cfg.model.init_depth`` reads and writes ``cfg.model.recipe.init_depth``.
+One spelling per key: a sub-section's field set under its flat name of before the split (``model.init_depth``) is
+refused with its name now; configs saved by checkpoints of before the split are migrated when read
+(:func:`mi_lib.config.loading.migrate_saved_config`).
 
-The package, one concept a module (every name is re-exported here: ``from mi_lib.config import X`` is the way in):
+The package, one concept a module (import each name from its module):
 
-* :mod:`mi_lib.config.schema`: the dataclasses and their defaults, ``PRESETS``, the ``LEGACY_KEYS`` table;
+* :mod:`mi_lib.config.schema`: the dataclasses and their defaults, ``PRESETS``;
 * :mod:`mi_lib.config.loading`: dicts and YAML files (``mi_lib/configs/*.yaml``), dotted-key overrides, ``resolve``;
 * :mod:`mi_lib.config.checks`: ``check_config``, the value checks run before anything is written.
 """

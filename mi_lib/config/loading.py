@@ -1,9 +1,10 @@
 """A ``Config`` to and from dicts and YAML experiment files, dotted-key overrides, and ``resolve``: defaults <-
 experiment file (``base:`` chains files) <- preset(s) <- overrides, the order of the package docstring.
 
-Keys are dotted (``"train.lr"``, ``"model.recipe.init_depth"``); the flat spellings of before the split are migrated
-by :data:`mi_lib.config.schema.LEGACY_KEYS` wherever a key is set (``--set``, presets, YAML files, checkpoints' saved
-configs). Values are coerced to the field's type (YAML reads 3e-4 as a string). The shipped experiment files are the
+Keys are dotted (``"train.lr"``, ``"model.recipe.init_depth"``), one spelling each: a key set under the flat name it
+had before the ``recipe`` / ``diagnostics`` split (``model.init_depth``) is refused with the key's name now. The
+configs saved in checkpoints and run folders of before the split are migrated when they are read, by the one
+function :func:`migrate_saved_config`. Values are coerced to the field's type (YAML reads 3e-4 as a string). The shipped experiment files are the
 ``mi_lib/configs/*.yaml`` package data (``importlib.resources``, package ``mi_lib.configs``).
 """
 from __future__ import annotations
@@ -14,7 +15,7 @@ from pathlib import Path
 
 import yaml
 
-from mi_lib.config.schema import LEGACY_KEYS, PRESETS, SECTIONS, SUBSECTIONS, Config
+from mi_lib.config.schema import PRESETS, SECTIONS, SUBSECTIONS, Config
 
 
 def config_to_dict(cfg: Config) -> dict:
@@ -45,9 +46,43 @@ def _coerce(value, current, key: str = ""):
     return value
 
 
+def _subsection_fields() -> dict:
+    """{section: {field name: its sub-section}} for the fields of the ``recipe`` / ``diagnostics`` sub-sections."""
+    cfg, out = Config(), {}
+    for section in SECTIONS:
+        sec = getattr(cfg, section)
+        out[section] = {f.name: sub for sub in SUBSECTIONS if hasattr(sec, sub)
+                        for f in dataclasses.fields(getattr(sec, sub))}
+    return out
+
+
+def migrate_saved_config(d: dict) -> dict:
+    """A config dict saved before the ``recipe`` / ``diagnostics`` split (``model: {init_depth: 2.5, ...}``, as the
+    shipped checkpoints and their ``config.yaml`` hold) -> the same config in today's layout (``model: {recipe:
+    {init_depth: 2.5}}``). A dict in today's layout comes back equal. Used wherever a saved config is read
+    (:func:`mi_lib.checkpoint.load_checkpoint`'s callers, a resumed run's ``config.yaml``), never for keys a user sets."""
+    moved = _subsection_fields()
+    out = {k: v for k, v in d.items() if k not in SECTIONS}
+    for section in SECTIONS:
+        if section not in d:
+            continue
+        sec = {}
+        for k, v in (d[section] or {}).items():
+            sub = moved[section].get(k)
+            if sub is None:
+                sec[k] = dict(v) if k in SUBSECTIONS and isinstance(v, dict) else v
+            else:
+                sec.setdefault(sub, {})[k] = v
+        for sub in SUBSECTIONS:  # a key saved in both places: the sub-section's (the newer write) wins
+            if isinstance((d[section] or {}).get(sub), dict):
+                sec[sub] = {**{k: v for k, v in sec.get(sub, {}).items()}, **d[section][sub]}
+        out[section] = sec
+    return out
+
+
 def config_from_dict(d: dict) -> Config:
-    """A ``Config`` from ``config_to_dict``'s layout (sections, their ``recipe`` / ``diagnostics`` sub-sections) or
-    the flat one of before the split (migrated by :data:`LEGACY_KEYS`); unset keys keep their defaults."""
+    """A ``Config`` from ``config_to_dict``'s layout (sections, their ``recipe`` / ``diagnostics`` sub-sections);
+    unset keys keep their defaults. A config saved before the split: :func:`migrate_saved_config` first."""
     cfg = Config()
     for section in SECTIONS:
         for k, v in (d.get(section) or {}).items():
@@ -74,9 +109,9 @@ def _keys(section) -> list[str]:
 
 
 def _owner(cfg: Config, dotted: str) -> tuple:
-    """"model.recipe.init_depth" (or its flat spelling "model.init_depth") -> (the dataclass holding the field,
-    field name, the key as now spelled). ValueError for a key that is not a field."""
-    key = LEGACY_KEYS.get(dotted, dotted)
+    """"model.recipe.init_depth" -> (the dataclass holding the field, field name, the key). ValueError for a key that
+    is not a field; for a sub-section's field under its flat name ("model.init_depth") it names the key now."""
+    key = dotted
     parts = key.split(".")
     if len(parts) not in (2, 3) or parts[0] not in SECTIONS:
         raise ValueError(f"config keys look like 'model.width', 'train.lr' or 'model.recipe.init_depth'; "
@@ -87,12 +122,16 @@ def _owner(cfg: Config, dotted: str) -> tuple:
         owner = getattr(section, parts[1]) if parts[1] in SUBSECTIONS else None
     names = {f.name for f in dataclasses.fields(owner)} if dataclasses.is_dataclass(owner) else set()
     if parts[-1] not in names or dataclasses.is_dataclass(getattr(owner, parts[-1])):
+        sub = _subsection_fields()[parts[0]].get(parts[-1]) if len(parts) == 2 else None
+        if sub is not None:
+            raise ValueError(f"config key {dotted!r} is spelled {parts[0]}.{sub}.{parts[-1]!s} (it moved into the "
+                             f"{sub} sub-section)")
         raise ValueError(f"unknown config key {dotted!r}; {parts[0]} has {sorted(_keys(section))}")
     return owner, parts[-1], key
 
 
 def get_key(cfg: Config, dotted: str):
-    """The value of a dotted key (either spelling, :data:`LEGACY_KEYS`): ``get_key(cfg, "model.recipe.init_depth")``."""
+    """The value of a dotted key: ``get_key(cfg, "model.recipe.init_depth")``."""
     owner, name, _ = _owner(cfg, dotted)
     return getattr(owner, name)
 

@@ -1,61 +1,20 @@
 """The config's types: the three sections' dataclasses with the paper's defaults (Sec. 4 "Implementation Details"),
-the named presets of the ablation tables, and the one migration table of the flat keys.
+and the named presets of the ablation tables.
 
 * ``ModelConfig`` (the architecture switches: depth factorization, Sec. 3.2; residual pose, Sec. 3.3), ``TrainConfig``
   (optimiser, loss weights of Eq. 7, budget) and ``DataConfig`` (source, resolution, synthetic world), each with its
   ``recipe`` (the CPU recipe's switches) and / or ``diagnostics`` (diagnostic knobs) sub-sections, every default the
   paper's; ``Config`` holds one of each.
 * ``PRESETS``: the ablation rows of Tables 2-3 (DF x residual blocks), the scale-network designs of Table 1, ``tiny``.
-* ``LEGACY_KEYS``: the flat keys of before the recipe / diagnostics split -> their keys now; ``_Section`` and
-  ``_accepts_flat_names`` let the flat attribute and constructor names read and write the nested fields.
 
 Reading, writing and overriding these: :mod:`mi_lib.config.loading`; the value checks: :mod:`mi_lib.config.checks`.
 """
 from __future__ import annotations
 
-import dataclasses
-import functools
 from dataclasses import dataclass, field
 
 SECTIONS = ("model", "train", "data")
 SUBSECTIONS = ("recipe", "diagnostics")
-
-
-class _Section:
-    """A config section whose fields moved into ``recipe`` / ``diagnostics`` keep their flat attribute names:
-    ``cfg.model.init_depth`` reads and writes ``cfg.model.recipe.init_depth`` (:data:`LEGACY_KEYS`)."""
-
-    _section = ""
-
-    def __getattr__(self, name):  # only reached when the normal lookup fails
-        sub = _MOVED.get(self._section, {}).get(name)
-        if sub is None:
-            raise AttributeError(f"{type(self).__name__!r} has no attribute {name!r}")
-        return getattr(getattr(self, sub), name)
-
-    def __setattr__(self, name, value):
-        sub = _MOVED.get(self._section, {}).get(name)
-        if sub is None:
-            object.__setattr__(self, name, value)
-        else:
-            setattr(getattr(self, sub), name, value)
-
-
-def _accepts_flat_names(cls):
-    """Let ``cls(...)`` and ``dataclasses.replace`` take the flat names too: ``dataclasses.replace(cfg.model,
-    rel_normalize=True)`` gives a copy whose ``recipe`` is its own, with that value (the original is unchanged)."""
-    init = cls.__init__
-
-    @functools.wraps(init)
-    def __init__(self, *args, **kw):
-        moved = {k: kw.pop(k) for k in list(kw) if k in _MOVED[cls._section]}
-        init(self, *args, **kw)
-        for sub in {_MOVED[cls._section][k] for k in moved}:  # replace() passes the original's sub-section: copy it
-            object.__setattr__(self, sub, dataclasses.replace(getattr(self, sub)))
-        for k, v in moved.items():
-            setattr(self, k, v)
-    cls.__init__ = __init__
-    return cls
 
 
 @dataclass
@@ -80,10 +39,8 @@ class ModelDiagnostics:
                                     # scale stage pass them to ``MonoIndoor.forward(poses=...)`` (model.gt_poses)
 
 
-@_accepts_flat_names
 @dataclass
-class ModelConfig(_Section):
-    _section = "model"
+class ModelConfig:
     num_layers: int = 18            # ResNet depth of the depth and pose encoders (18 / 34 / 50)
     width: int = 64                 # ResNet base width: 64 = faithful ResNet-18; 16 = "tiny" for CPU teaching
     pretrained: bool = False        # ImageNet init of every ResNet encoder (torchvision cache or one download;
@@ -123,10 +80,8 @@ class TrainDiagnostics:
     warmup_steps: int = 0           # linear lr warm-up over the first N optimiser steps (0 = none, the paper)
 
 
-@_accepts_flat_names
 @dataclass
-class TrainConfig(_Section):
-    _section = "train"
+class TrainConfig:
     epochs: int = 40
     lr: float = 1e-4
     lr_decay_epochs: tuple = (20,)  # lr x lr_decay after each listed epoch (1e-4 -> 1e-5 after 20 epochs)
@@ -165,10 +120,8 @@ class DataDiagnostics:
                                     # while the training rooms change (the upper-bound runs of the checkpoints README)
 
 
-@_accepts_flat_names
 @dataclass
-class DataConfig(_Section):
-    _section = "data"
+class DataConfig:
     name: str = "synthetic"         # synthetic | nyu | euroc | 7scenes | tum | folder
     root: str = ""
     height: int = 256
@@ -211,21 +164,3 @@ PRESETS: dict[str, dict] = {
     # width option for CPU teaching, combinable: "tiny" alone is tiny full
     "tiny": {"model.width": 16},
 }
-
-
-def _legacy_keys() -> dict:
-    """{"model.init_depth": "model.recipe.init_depth", ...}: every field of a sub-section under its flat name."""
-    out = {}
-    for section, cls in zip(SECTIONS, (ModelConfig, TrainConfig, DataConfig)):
-        for sub in dataclasses.fields(cls):
-            if sub.name in SUBSECTIONS:
-                out.update({f"{section}.{f.name}": f"{section}.{sub.name}.{f.name}"
-                            for f in dataclasses.fields(sub.default_factory)})
-    return out
-
-
-#: the flat keys of before the recipe / diagnostics split -> their keys now (the one migration table)
-LEGACY_KEYS: dict[str, str] = _legacy_keys()
-#: section -> {flat name: its sub-section}, the same table for :class:`_Section`'s attributes
-_MOVED: dict[str, dict] = {sec: {new.split(".")[2]: new.split(".")[1] for new in LEGACY_KEYS.values()
-                                 if new.startswith(f"{sec}.")} for sec in SECTIONS}

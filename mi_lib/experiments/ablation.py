@@ -3,7 +3,7 @@ residual pose), each row trained on the same budget and data and evaluated alike
 
 ``python -m mi_lib.experiments.ablation --out runs/ablation [--steps N] [--table 3|2|1] [--config NAME] [--set KEY=VALUE ...]``
 trains each row's preset with ``mi_lib.train`` (resumable: re-running continues unfinished rows; with the config's
-``train.pose_stage_steps`` each row is the two-stage recipe), evaluates on the config's test split and prints a
+``train.recipe.pose_stage_steps`` each row is the two-stage recipe), evaluates on the config's test split and prints a
 table shaped like the paper's, with the budget stated and the paper's rows beside. ``--shipped`` evaluates the
 shipped checkpoints (Tables 2-3 rows) instead of training. ``--seeds ... --ship DIR`` also copies the seeds' scores
 and training logs into DIR (how mi_lib/checkpoints/seeds/<world>/ was made).
@@ -287,7 +287,7 @@ def main(argv=None) -> int:
         rows = run_ablation(a.out, a.steps, a.width, config=a.config, table=a.table, overrides=a.set,
                             presets=[s for s in a.presets.split(",") if s] or None, eval_samples=a.eval_samples)
         tc = resolve(None, a.config).train
-        stage1 = f"{tc.pose_stage_steps} pose-stage + " if tc.pose_stage_steps else ""
+        stage1 = f"{tc.recipe.pose_stage_steps} pose-stage + " if tc.recipe.pose_stage_steps else ""
         budget = f"{stage1}{a.steps or tc.max_steps} steps per preset, config {a.config}"
     print(format_ablation(rows, budget, a.table, cfg.data.name if a.shipped else resolve(None, a.config).data.name))
     print()

@@ -23,12 +23,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mi_lib import losses
 from mi_lib.checkpoint import build_model
 from mi_lib.config.loading import resolve
 from mi_lib.data.common import make_sample
 from mi_lib.data.loader import to_device
-from mi_lib.train.device import amp_context, amp_dtype, amp_scaler
+from mi_lib.train.device import amp_dtype, amp_scaler
+from mi_lib.train.step import train_step
 from mi_lib.data.synthetic.dataset import SyntheticDataset
 from mi_lib.data.synthetic.render import bench_render
 
@@ -62,8 +62,8 @@ def _sync(device):
 
 def time_train_step(preset: str, batch_size: int, height: int, width: int, device, steps: int = 3,
                     warmup: int = 1, amp: bool = False, overrides: dict | None = None, seed: int = 0) -> dict:
-    """Median time of the training step of ``preset`` (+ ``overrides``) on a ``fake_batch``: forward, all losses,
-    backward, Adam, with the trainer's ``train.amp`` handling (autocast float16 + loss scaler on CUDA, bfloat16 on
+    """Median time of the training step of ``preset`` (+ ``overrides``) on a ``fake_batch``: the trainer's own
+    :func:`mi_lib.train.step.train_step` (forward, the preset's Eq. 7 loss, backward, Adam), with ``train.amp``'s handling (autocast float16 + loss scaler on CUDA, bfloat16 on
     the CPU). The model starts from ``seed``, so runs that differ only in ``amp`` start from the same weights and
     their ``loss0`` (the first step's loss, before any update) compare. Peak memory: ``_peak_mb``."""
     cfg = resolve(preset, overrides={"data.height": height, "data.width": width, **(overrides or {})})
@@ -78,13 +78,7 @@ def time_train_step(preset: str, batch_size: int, height: int, width: int, devic
     for i in range(warmup + steps):
         _sync(device)
         t = time.perf_counter()
-        with amp_context(device, half):
-            out = model(batch, compute_source_depth=cfg.train.gamma > 0)
-            loss = losses.total(batch, out, frame_ids=cfg.model.frame_ids, scales=cfg.model.scales)["loss"]
-        opt.zero_grad(set_to_none=True)
-        scaler.scale(loss).backward()
-        scaler.step(opt)
-        scaler.update()
+        loss = train_step(model, batch, opt, cfg, scaler, half)["loss"]  # the preset's own step and loss
         _sync(device)
         if i >= warmup:
             times.append(time.perf_counter() - t)

@@ -147,7 +147,7 @@ def run_demo(out_dir="runs/demo", minutes: float = 6.0, from_scratch: bool = Fal
     """
     out = Path(out_dir)
     over = {"train.out_dir": str(out / "train"), "train.max_minutes": minutes, "train.max_steps": 0,
-            "train.pose_stage_steps": 0}  # one stage: the budget is the demo's minutes
+            "train.recipe.pose_stage_steps": 0}  # one stage: the budget is the demo's minutes
     init, arch = None, preset.split(",")[0]
     over["train.threads"] = 0  # the demo has the machine to itself: all cores (the recipe's runs share it)
     if not from_scratch:

@@ -105,7 +105,7 @@ def _train_config(sizes: Sizes, device, out_dir: str, steps: int):
     return resolve("full", overrides={
         "model.width": sizes.width, "model.pretrained": False, "data.name": "synthetic", "data.height": h,
         "data.width": w, "data.num_scenes": sizes.num_scenes, "data.frames_per_scene": sizes.frames_per_scene,
-        "data.val_scenes": sizes.eval_scenes, "data.val_frames_per_scene": frames,
+        "data.val_scenes": sizes.eval_scenes, "data.diagnostics.val_frames_per_scene": frames,
         "train.batch_size": sizes.train_batch, "train.max_steps": steps, "train.max_minutes": sizes.max_minutes,
         "train.num_workers": sizes.num_workers, "train.val_every": sizes.val_every, "train.log_every": 1,
         "train.ckpt_every": 10 ** 6, "train.device": str(device), "train.out_dir": out_dir})

@@ -39,8 +39,8 @@ def _fc_layers(trunk):
 def head_health(model, images: torch.Tensor) -> dict:
     """Whether the scale network can still learn, on ``images`` (B, 3, H, W) in [0, 1] (B >= 2).
 
-    In train mode without dropout noise (eval-mode dropout, so the numbers are repeatable), S.sum() is
-    back-propagated. Returns {"active_fc1", "active_fc2": fraction of FC units positive for at least one image,
+    In eval mode (batch-norm statistics, no dropout noise, so the numbers are repeatable), the gradients of S.sum()
+    are taken with ``torch.autograd.grad`` (no ``.grad`` is left on the model). Returns {"active_fc1", "active_fc2": fraction of FC units positive for at least one image,
     "max_prob": the largest bin probability (None for the direct head), "grad_fc1", "grad_fc2", "grad_head":
     gradient norms of S.sum() w.r.t. those weights, "S" (B,) metres}. A dead FC stack gives active 0 and grad 0;
     a saturated softmax gives max_prob ~1 and grad ~0.
@@ -54,17 +54,18 @@ def head_health(model, images: torch.Tensor) -> dict:
     acts = []
     hooks = [m.register_forward_hook(lambda _m, _i, o: acts.append(o.detach()))
              for m in trunk.fc if isinstance(m, (torch.nn.ReLU, torch.nn.LeakyReLU, torch.nn.ELU))]
-    model.zero_grad(set_to_none=True)
+    fc1, fc2 = _fc_layers(trunk)
+    weights = [w for w in (fc1.weight, fc2.weight, trunk.head.fc.weight) if w.requires_grad]
     try:
         feats = model.depth_encoder(images)
         out = net(feats if net.uses_shared_features else images)
-        out["scale"].sum().backward()
+        grads = torch.autograd.grad(out["scale"].sum(), weights, allow_unused=True) if weights else []
     finally:
         for h in hooks:
             h.remove()
         model.train(was_training)
-    fc1, fc2 = _fc_layers(trunk)
-    gn = lambda p: float(p.grad.norm()) if p.grad is not None else 0.0  # noqa: E731
+    norms = {id(w): float(g.norm()) if g is not None else 0.0 for w, g in zip(weights, grads)}
+    gn = lambda p: norms.get(id(p), 0.0)  # noqa: E731
     probs = out.get("probs")
     res = {"active_fc1": float((acts[0] > 0).any(0).float().mean()), "active_fc2": float((acts[1] > 0).any(0).float().mean()),
            "max_prob": float(probs.detach().max()) if probs is not None else None,

@@ -34,24 +34,22 @@ import sys
 from pathlib import Path
 
 import torch
-from tqdm.auto import tqdm
 
 from mi_lib.cli import user_errors
 from mi_lib.config.schema import Config
 from mi_lib.config.loading import apply_overrides, config_to_dict
-from mi_lib import losses
 from mi_lib.checkpoint import build_model, export_checkpoint, load_model, load_pretrained, save_checkpoint
-from mi_lib.data.loader import EpochSampler, make_dataset, make_loader
+from mi_lib.data.loader import make_dataset
 from mi_lib.train.log import MetricsLog
 from mi_lib.train.run import seed_everything
-from mi_lib.train.step import oracle_poses
+from mi_lib.train.fit import fit
 
 __all__ = ["STAGE_SWITCHES", "stage_config", "scale_model", "train_scale", "main"]
 
 #: the stage's model switches (module docstring; the flat spellings of :data:`mi_lib.config.schema.LEGACY_KEYS`); the saved
 #: model keeps all but ``oracle_pose``
-STAGE_SWITCHES = {"model.oracle_pose": True, "model.rel_normalize": True, "model.scale_head": "log",
-                  "model.scale_fc_act": "leaky", "model.scale_dropout": 0.0}
+STAGE_SWITCHES = {"model.diagnostics.oracle_pose": True, "model.recipe.rel_normalize": True, "model.scale_head": "log",
+                  "model.recipe.scale_fc_act": "leaky", "model.scale_dropout": 0.0}
 
 
 def stage_config(cfg: Config, rooms: int | None = None, frames: int | None = None, seed: int | None = None) -> Config:
@@ -96,39 +94,14 @@ def train_scale(model, cfg: Config, steps: int, lr: float = 1e-3, decay_at: floa
     batch order's seed (default ``cfg.train.seed``, which also draws the synthetic rooms)."""
     opt = torch.optim.Adam(model.scale_net.parameters(), lr=lr)
     train_set = make_dataset(cfg, "train") if train_set is None else train_set
-    weights = dict(frame_ids=cfg.model.frame_ids, scales=cfg.model.scales, tau=cfg.train.tau, gamma=0.0,
-                   alpha=cfg.train.alpha, v1_multiscale=cfg.model.recipe.v1_multiscale)
-    log, acc, step, epoch = [], [], 0, 0
-    seed = cfg.train.seed if seed is None else int(seed)
-    bar = tqdm(total=steps, desc=desc, disable=not progress)
-    while step < steps:
-        sampler = EpochSampler(len(train_set), seed)
-        sampler.set_epoch(epoch)
-        for batch in make_loader(train_set, sampler, cfg.train.batch_size, 0, epoch, seed):
-            model.train()
-            model.depth_encoder.eval(), model.depth_decoder.eval()  # frozen: BN statistics stay the trained ones
-            for g in opt.param_groups:
-                g["lr"] = _lr(step, steps, lr, decay_at)
-            outputs = model(batch, compute_source_depth=False, poses=oracle_poses(batch, cfg))
-            terms = losses.total(batch, outputs, **weights)
-            opt.zero_grad(set_to_none=True)
-            terms["loss"].backward()
-            opt.step()
-            step += 1
-            bar.update(1)
-            acc.append((float(terms["loss"].detach()), float(terms["photometric"].detach())))
-            if step % log_every == 0 or step == steps:
-                m = torch.tensor(acc).mean(0).tolist()
-                log.append({"step": step, "loss": m[0], "photometric": m[1], "lr": opt.param_groups[0]["lr"]})
-                acc = []
-                if callback is not None:
-                    with torch.no_grad():
-                        callback(step, model.eval())
-            if step >= steps:
-                break
-        epoch += 1
-    bar.close()
-    return log
+    step_cfg = apply_overrides(copy.deepcopy(cfg), {"train.num_workers": 0})  # the stage's loader: in-process
+
+    def frozen_depth(m):  # the trained depth network's batch-norm statistics stay its own
+        m.train()
+        m.depth_encoder.eval(), m.depth_decoder.eval()
+    return fit(model, opt, train_set, step_cfg, steps, lr_at=lambda k: _lr(k, steps, lr, decay_at),
+               train_mode=frozen_depth, log_every=log_every, callback=callback, progress=progress, desc=desc,
+               seed=seed)
 
 
 def _save_run(out: Path, model, cfg: Config, log: list[dict], command: str) -> Path:

@@ -35,7 +35,7 @@ def scoring_config(cfg, rooms: int, frames: int = 0):
     c.train.seed = 0
     c.data.val_scenes = int(rooms)
     if frames:
-        c.data.val_frames_per_scene = int(frames)
+        c.data.diagnostics.val_frames_per_scene = int(frames)
     return c
 
 

@@ -17,17 +17,17 @@ import sys
 from pathlib import Path
 
 import torch
-from tqdm.auto import tqdm
 
 from mi_lib.checkpoint import build_model
 from mi_lib.cli import description, user_errors
 from mi_lib.config.loading import resolve, unaugmented
-from mi_lib.data.loader import EpochSampler, make_dataset, make_loader
+from mi_lib.data.loader import make_dataset
 from mi_lib.evaluate.protocols import evaluate_depth_model, format_table, protocol_for, write_json
 from mi_lib.evaluate.diagnose import layout_prior
+from mi_lib.train.fit import fit
 from mi_lib.train.run import seed_everything
 
-__all__ = ["silog_loss", "train_supervised", "main"]
+__all__ = ["silog_loss", "supervised_objective", "train_supervised", "main"]
 
 
 def silog_loss(pred: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor, lam: float = 0.85) -> torch.Tensor:
@@ -53,8 +53,18 @@ def silog_loss(pred: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor, lam: f
     return (sq - lam * mean ** 2).clamp_min(1e-12).sqrt().mean()
 
 
+def supervised_objective(model, batch: dict, cfg) -> dict:
+    """The upper bound's objective for :func:`mi_lib.train.step.train_step`: the depth network alone on the augmented
+    target frame, :func:`silog_loss` against the GT depth within (``model.min_depth``, ``model.max_depth``)."""
+    gt = batch["depth_gt"]  # (B, 1, H, W) metres
+    pred = model.depth_forward(batch[("color_aug", 0, 0)])[("depth", 0, 0)]  # (B, 1, H, W)
+    valid = (gt > cfg.model.min_depth) & (gt < cfg.model.max_depth)
+    return {"loss": silog_loss(pred, gt, valid)}
+
+
 def train_supervised(cfg, steps: int, lr: float | None = None, progress: bool = True) -> torch.nn.Module:
-    """The depth network of ``build_model(cfg)`` trained for ``steps`` Adam steps on the GT depth (SILog loss)."""
+    """The depth network of ``build_model(cfg)`` trained for ``steps`` Adam steps on the GT depth (SILog loss), by
+    :func:`mi_lib.train.fit.fit` with :func:`supervised_objective`."""
     seed_everything(cfg.train.seed)
     if cfg.train.threads > 0:
         torch.set_num_threads(cfg.train.threads)
@@ -62,26 +72,8 @@ def train_supervised(cfg, steps: int, lr: float | None = None, progress: bool = 
     model = build_model(cfg)
     depth_params = [q for n, q in model.named_parameters() if not n.startswith("pose_net.")]
     opt = torch.optim.Adam(depth_params, lr=tc.lr if lr is None else lr)
-    sampler, step, epoch = EpochSampler(len(data), tc.seed), 0, 0
-    bar = tqdm(total=steps, desc="supervised", disable=not progress)
-    while step < steps:
-        sampler.set_epoch(epoch)
-        for batch in make_loader(data, sampler, tc.batch_size, tc.num_workers, epoch, tc.seed):
-            model.train()
-            gt = batch["depth_gt"]  # (B, 1, H, W) metres
-            pred = model.depth_forward(batch[("color_aug", 0, 0)])[("depth", 0, 0)]  # (B, 1, H, W)
-            valid = (gt > cfg.model.min_depth) & (gt < cfg.model.max_depth)
-            loss = silog_loss(pred, gt, valid)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            step += 1
-            bar.update(1)
-            bar.set_postfix(silog=f"{loss.item():.4f}")
-            if step >= steps:
-                break
-        epoch += 1
-    bar.close()
+    fit(model, opt, data, cfg, steps, objective=supervised_objective, log_every=max(1, steps), progress=progress,
+        desc="supervised", logged=("loss",))
     return model.eval()
 
 

@@ -1,4 +1,4 @@
-"""A cost-volume pose encoder: a drop-in replacement for the two-image ResNet pose encoder (``model.pose_encoder =
+"""A cost-volume pose encoder: a drop-in replacement for the two-image ResNet pose encoder (``model.recipe.pose_encoder =
 "correlation"``), for the CPU recipe. Not in the paper, whose PoseNet is Monodepth2's (Sec. 3.3, appendix).
 
 Why. Trained from random initialisation, Monodepth2's pose encoder has to discover motion from two stacked images by

@@ -10,7 +10,7 @@ The pieces, as a student reads them: :func:`mi_lib.train.step.train_step` (one o
 :class:`mi_lib.train.schedule.StepSchedule` (warm-up and epoch decay, one rate per step),
 :func:`mi_lib.train.run.setup` (the run: device, data, model, optimiser, resume), :func:`_loop` (epochs of steps;
 after each step :func:`_after_step`: the log row, validation, checkpoints, the time budget; after each epoch
-:func:`_end_epoch`) and :func:`_two_stage` (the recipe of ``train.pose_stage_steps``).
+:func:`_end_epoch`) and :func:`_two_stage` (the recipe of ``train.recipe.pose_stage_steps``).
 """
 from __future__ import annotations
 

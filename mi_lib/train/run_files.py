@@ -12,7 +12,7 @@ import yaml
 
 from mi_lib.checkpoint import NonFiniteWeights, nonfinite_keys, remove_stale_temp_files, save_checkpoint
 from mi_lib.config.schema import Config
-from mi_lib.config.loading import config_from_dict, config_to_dict
+from mi_lib.config.loading import config_from_dict, config_to_dict, migrate_saved_config
 
 __all__ = ["RESUMABLE_KEYS", "check_resume_config", "write_config", "clean_temp_files", "last_good_text",
            "save_good", "check_weights"]
@@ -35,7 +35,7 @@ def check_resume_config(stored: dict, cfg: Config, path) -> None:
     """ValueError naming every setting (old -> new) that differs from checkpoint ``path``'s config, except the
     budget settings in ``RESUMABLE_KEYS``: resuming would silently keep training with the old values."""
     try:
-        stored = config_to_dict(config_from_dict(stored))  # fields added since then take their defaults
+        stored = config_to_dict(config_from_dict(migrate_saved_config(stored)))  # fields added since then take their defaults
     except ValueError:
         pass
     old, new = _flat(stored), _flat(config_to_dict(cfg))

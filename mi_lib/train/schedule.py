@@ -1,6 +1,6 @@
 """The learning-rate schedule (Sec. 4 "Implementation Details"): Adam at ``train.lr``, x ``train.lr_decay`` after
 each epoch of ``train.lr_decay_epochs`` (the paper: 1e-4, then 1e-5 after epoch 20), and an optional linear warm-up
-over the first ``train.warmup_steps`` optimiser steps (0 in the paper). One rate per optimiser step:
+over the first ``train.diagnostics.warmup_steps`` optimiser steps (0 in the paper). One rate per optimiser step:
 :func:`lr_at` is the rule, :class:`StepSchedule` writes it into the optimiser before every step.
 """
 from __future__ import annotations
@@ -24,10 +24,10 @@ def warmup_factor(step: int, warmup_steps: int) -> float:
 def lr_at(cfg: Config, step: int, steps_per_epoch: int, base: float | None = None) -> float:
     """The learning rate of 0-based optimiser step ``step`` (epoch ``step // steps_per_epoch``) for a parameter group
     of base rate ``base`` (default ``train.lr``, the depth network's; the pose network's is ``train.lr`` x
-    ``train.pose_lr_mult``): base x the epoch's decay (:func:`epoch_lr` / ``train.lr``) x :func:`warmup_factor`."""
+    ``train.diagnostics.pose_lr_mult``): base x the epoch's decay (:func:`epoch_lr` / ``train.lr``) x :func:`warmup_factor`."""
     t = cfg.train
     base = t.lr if base is None else base
-    return base * (epoch_lr(cfg, step // steps_per_epoch) / t.lr) * warmup_factor(step, t.warmup_steps)
+    return base * (epoch_lr(cfg, step // steps_per_epoch) / t.lr) * warmup_factor(step, t.diagnostics.warmup_steps)
 
 
 class StepSchedule:

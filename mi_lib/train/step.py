@@ -12,7 +12,7 @@ from mi_lib.config.schema import Config
 from mi_lib.train.device import amp_context, amp_scaler
 from mi_lib.model import gt_poses
 
-__all__ = ["train_step", "loss_weights", "oracle_poses", "LOSS_TERMS"]
+__all__ = ["train_step", "photometric_objective", "loss_weights", "oracle_poses", "LOSS_TERMS"]
 
 LOSS_TERMS = ("loss", "photometric", "smoothness", "consistency", "automask_frac")
 _CHECKED = ("loss", "photometric", "smoothness", "consistency")  # automask_frac is a fraction, not a loss
@@ -34,24 +34,35 @@ def oracle_poses(batch: dict, cfg: Config) -> dict | None:
     return gt_poses(batch, cfg.model.frame_ids) if cfg.model.diagnostics.oracle_pose else None
 
 
-def train_step(model, batch: dict, optimizer, cfg: Config, scaler=None, half=None) -> dict:
-    """One optimiser step of Eq. 7 on ``batch``; returns the terms of :func:`mi_lib.losses.total`, computed before
-    the step (0-dim tensors: ``LOSS_TERMS`` and the per-scale "loss/s", "photometric/s").
+def photometric_objective(model, batch: dict, cfg: Config) -> dict:
+    """The self-supervised objective, Eq. 7: the model on ``batch`` (the source depth only when the consistency
+    weight ``train.gamma`` is positive; the GT poses in place of the pose network's with
+    ``model.diagnostics.oracle_pose``, :func:`oracle_poses`), then :func:`mi_lib.losses.total` with
+    :func:`loss_weights` of ``cfg``."""
+    outputs = model(batch, compute_source_depth=cfg.train.gamma > 0, poses=oracle_poses(batch, cfg))
+    return losses.total(batch, outputs, **loss_weights(cfg))
+
+
+def train_step(model, batch: dict, optimizer, cfg: Config, scaler=None, half=None, objective=None) -> dict:
+    """One optimiser step on ``batch``: the objective's terms, a check that they are finite, back-propagation of
+    ``terms["loss"]`` and the optimiser's step. The one backward pass of the library: the trainer, the scale stage,
+    the supervised upper bound and the benchmarks all step through here. Returns the terms, computed before the step
+    (0-dim tensors; for Eq. 7: ``LOSS_TERMS`` and the per-scale "loss/s", "photometric/s").
 
     Args:
         model: a ``MonoIndoor`` in training mode (or its DistributedDataParallel wrapper).
         batch: a collated batch on the model's device (the sample layout, every tensor with a leading batch dim B).
         optimizer: over the model's parameters, its learning rates already set for this step (``StepSchedule``).
-        cfg: the run's config (the loss weights, :func:`loss_weights`; the source depth is computed only when the
-            consistency weight ``train.gamma`` is positive; the GT poses replace the pose network's with
-            ``model.diagnostics.oracle_pose``, :func:`oracle_poses`).
+        cfg: the run's config, given to the objective.
         scaler: the loss scaler of ``half`` (default :func:`amp_scaler` of ``half``: inactive unless float16).
         half: the autocast dtype (:func:`amp_dtype`), or None for float32.
+        objective: ``objective(model, batch, cfg) -> {"loss": ..., other terms}`` (default
+            :func:`photometric_objective`, Eq. 7), run under the autocast of ``half``.
     Raises NonFiniteLoss naming the term, before any gradient or weight changes, when a loss term is NaN or inf.
     """
+    objective = photometric_objective if objective is None else objective
     with amp_context(next(model.parameters()).device, half):
-        outputs = model(batch, compute_source_depth=cfg.train.gamma > 0, poses=oracle_poses(batch, cfg))
-        terms = losses.total(batch, outputs, **loss_weights(cfg))
+        terms = objective(model, batch, cfg)
     for k in _CHECKED:
         if k in terms and not torch.isfinite(terms[k]):
             raise losses.NonFiniteLoss(f"term {k!r} = {terms[k].item()}")
