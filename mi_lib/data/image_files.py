@@ -1,7 +1,7 @@
 """Image files checked from their bytes, before anything is decoded: the size from a PNG / JPEG header, whether a
 file holds its end (a copy or download cut short keeps a readable header but loses its end), and one size for every
 colour frame of a sequence; and, for the few frames of one's own footage, whether a JPEG decodes without damage
-(:func:`check_decodes`). Used by every folder reader (:mod:`mi_lib.data.rgbd`, which re-exports them,
+(:func:`check_decodes`). Used by every folder reader (:mod:`mi_lib.data.rgbd`,
 :mod:`~mi_lib.data.paired`, :mod:`~mi_lib.data.folder`, :mod:`~mi_lib.data.tum`) and by :mod:`mi_lib.experiments.own_room`.
 """
 from __future__ import annotations

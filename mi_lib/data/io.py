@@ -1,8 +1,8 @@
 """Shared readers for the real datasets (Sec. 4: NYUv2, EuRoC MAV, 7-Scenes; plus TUM RGB-D and user folders).
 
 Image decoders (PNG / PPM / PGM, 8 and 16 bit), small text matrices and intrinsics and atomic writes; the
-quaternions and pose interpolation (lerp position, slerp rotation) are in :mod:`mi_lib.data.quaternion`, re-exported
-here. Every reader raises ValueError or
+quaternions and pose interpolation (lerp position, slerp rotation) are in :mod:`mi_lib.data.quaternion`.
+Every reader raises ValueError or
 FileNotFoundError naming the file and what was expected, so a bad download or a wrong folder layout is a
 clear message, never a crash deep inside a DataLoader worker.
 

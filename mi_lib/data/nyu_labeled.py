@@ -1,7 +1,6 @@
 """The NYU Depth v2 test set's files (the paper's Sec. 4.2 evaluation): the 654 labelled images of
 ``nyu_depth_v2_labeled.mat`` (HDF5 / MATLAB v7.3; h5py gives images (N, 3, W, H) uint8 and depths (N, W, H) metres)
-at ``testNdxs`` (1-based) of ``splits.mat`` (MATLAB v5). :mod:`mi_lib.data.nyu` reads the rest of NYUv2 and
-re-exports both names.
+at ``testNdxs`` (1-based) of ``splits.mat`` (MATLAB v5). :mod:`mi_lib.data.nyu` reads the rest of NYUv2.
 """
 from __future__ import annotations
 

@@ -1,7 +1,6 @@
 """Quaternions and poses of the real datasets' ground truth (TUM RGB-D and NYU slambook poses in x y z w order,
 EuRoC MAV's csv in w x y z): quaternion <-> rotation matrix (Hamilton convention), [R | t] transforms, and poses at
-query times (lerp position, slerp rotation) for trajectories sampled at other times than the frames. Re-exported by
-:mod:`mi_lib.data.io`.
+query times (lerp position, slerp rotation) for trajectories sampled at other times than the frames.
 
 Units: translations metres; poses (4, 4) float64, camera-to-world (X_w = R X + t).
 """

@@ -6,7 +6,7 @@ given depth (Monodepth2 and ``v1_multiscale``), the free per-pixel depth fit and
 factor are written in the notebook's cells, on :func:`mi_lib.losses.total` and :func:`mi_lib.geometry.warp`. Here:
 
 * :func:`small_config`, :func:`batch_of` - a few unaugmented items of the recipe's world as one batch;
-  :func:`gt_poses` (:func:`mi_lib.model.gt_poses`, re-exported) their GT relative poses.
+  :func:`gt_poses` (:func:`mi_lib.model.gt_poses`) their GT relative poses.
 * :func:`draw_free_depth` - the degenerate minima: the free per-pixel depth fit the notebook ran.
 * :func:`draw_scale_curves` - the loss against a global depth scale factor, with and without ``v1_multiscale``, as
   the notebook computed it (its widget: :func:`mi_lib.lessons.widgets.figure_widget`), and :func:`basin_ratio`, the
