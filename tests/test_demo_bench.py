@@ -125,3 +125,13 @@ def test_ablation_cli_trains_rows_on_one_budget_and_prints_the_table(tmp_path, c
         assert torch.load(tmp_path / "abl" / name / "last.pt", weights_only=True)["step"] == 2
         assert torch.load(tmp_path / "abl" / name / "stage1" / "last.pt", weights_only=True)["step"] == 1
         assert f"{name:<16}" in out
+
+
+def test_time_recipe_trains_the_recipe_and_a_loader_worker_changes_nothing_trained():
+    """Section 6 of ``make bench`` times the trainer's own step on the recipe's data; a setting it compares must
+    train the same thing: with one loader worker the first losses equal the in-process loader's (same order, same
+    augmentation draws), and the step time is positive."""
+    a = bench.time_recipe(steps=2, rooms=1)
+    b = bench.time_recipe(steps=2, rooms=1, workers=1)
+    assert a["steps_per_s"] > 0 and b["steps_per_s"] > 0 and len(a["losses"]) == 3
+    assert a["losses"] == pytest.approx(b["losses"], rel=1e-6)

@@ -7,6 +7,10 @@
 4. Synthetic rendering frames/s (128x160, 256x320) and data-loader samples/s with 0 and 2 workers.
 5. ``data_scripts/make_synthetic.py`` end to end (a fresh process, start-up included) in frames/s of wall clock and
    of CPU time, beside the renderer alone in the same run (on shared cores only the ratio compares across runs).
+6. The CPU recipe's training (``configs/demo_synthetic.yaml``: the trainer's own model, optimiser, data and step) in
+   steps/s at 1 and 2 threads, without the synthetic cache, with a loader worker, channels_last and torch.compile,
+   each beside the default in the same run, with the first steps' losses compared (a faster setting must train the
+   same thing).
 Runs unchanged on CUDA (``--device cuda``), where peak memory is torch.cuda.max_memory_allocated. The GPU check
 (faithful step with and without AMP, a short training run, one evaluation) is ``python -m mi_lib.experiments.gpu_check``.
 """
@@ -22,17 +26,20 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch.utils.data import DataLoader
 
 from mi_lib.checkpoint import build_model
 from mi_lib.config.loading import resolve
 from mi_lib.data.common import make_sample
-from mi_lib.data.loader import to_device
+from mi_lib.data.loader import EpochSampler, make_dataset, make_loader, to_device
 from mi_lib.train.device import amp_dtype, amp_scaler
+from mi_lib.train.run import model_and_optimizer, seed_everything
 from mi_lib.train.step import train_step
 from mi_lib.data.synthetic.dataset import SyntheticDataset
 from mi_lib.data.synthetic.render import bench_render
 
-__all__ = ["fake_batch", "time_train_step", "time_inference", "time_make_synthetic", "main"]
+__all__ = ["fake_batch", "time_train_step", "time_inference", "time_make_synthetic", "RECIPE_VARIANTS", "time_recipe",
+           "main"]
 
 MAKE_SYNTHETIC = Path(__file__).resolve().parents[2] / "data_scripts" / "make_synthetic.py"
 
@@ -112,15 +119,9 @@ def _table(rows, cols, fmt) -> str:
 
 
 def bench_data(quick: bool) -> None:
-    try:
-        pass
-    except ImportError as e:
-        print(f"(synthetic world not available: {e})")
-        return
     print("\n## Synthetic rendering (furnished room)")
     for h, w in ((128, 160), (256, 320)):
         print(f"{h}x{w}: {bench_render(h, w, 10 if quick else 40):.1f} frames/s")
-    from torch.utils.data import DataLoader
     print("\n## Data loader (96x128, frames 0/-1/+1, 4 scales, colour aug, no cache)")
     ds = SyntheticDataset(split="train", num_scenes=2, frames_per_scene=20, height=96, width=128, color_aug=True,
                           flip=True, cache=False)
@@ -165,16 +166,86 @@ def bench_make_synthetic(quick: bool) -> None:
           f"{r['frames_per_cpu_s']:.1f} frames per CPU-second; {r['frames_per_s'] / render:.2f}x the renderer alone")
 
 
+#: section 6's settings, each against the default (1 thread, the synthetic cache on, no loader worker)
+RECIPE_VARIANTS = {
+    "default": {},
+    "2 threads": {"threads": 2},
+    "no synthetic cache": {"cache": False},
+    "1 loader worker": {"workers": 1},
+    "channels_last": {"channels_last": True},
+    "torch.compile": {"compile": True},
+}
+
+
+def time_recipe(threads: int = 1, cache: bool = True, workers: int = 0, channels_last: bool = False,
+                compile: bool = False, steps: int = 20, rooms: int = 2, config: str = "demo_synthetic") -> dict:
+    """Steps/s of the CPU recipe's training: the trainer's model and Adam (:func:`mi_lib.train.run.model_and_optimizer`),
+    data (``make_dataset`` on ``rooms`` rooms, the trainer's loader) and :func:`mi_lib.train.step.train_step`, from
+    ``train.seed``. One epoch runs first (it renders the frames, and fills the cache when on); the next ``steps``
+    are timed. Returns {"steps_per_s", "losses": the first 3 steps' losses, "first_epoch_s"}."""
+    cfg = resolve(None, config, {"train.threads": threads, "data.cache": cache, "train.num_workers": workers,
+                                 "data.num_scenes": rooms, "data.frames_per_scene": 20})
+    old_threads = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        seed_everything(cfg.train.seed)
+        model, opt = model_and_optimizer(cfg, torch.device("cpu"), from_checkpoint=False)
+        model = model.to(memory_format=torch.channels_last) if channels_last else model
+        step_model = torch.compile(model) if compile else model
+        data = make_dataset(cfg, "train")
+        sampler, losses, t_epoch, times, epoch = EpochSampler(len(data), cfg.train.seed), [], time.perf_counter(), [], 0
+        while len(times) < steps:
+            sampler.set_epoch(epoch)
+            t = time.perf_counter()
+            for batch in make_loader(data, sampler, cfg.train.batch_size, workers, epoch, cfg.train.seed):
+                model.train()
+                loss = float(train_step(step_model, batch, opt, cfg)["loss"].detach())
+                losses.append(loss)
+                if epoch > 0:
+                    times.append(time.perf_counter() - t)
+                    if len(times) >= steps:
+                        break
+                t = time.perf_counter()
+            if epoch == 0:
+                t_epoch = time.perf_counter() - t_epoch
+            epoch += 1
+    finally:
+        torch.set_num_threads(old_threads)
+    return {"steps_per_s": 1.0 / float(np.median(times)), "losses": losses[:3], "first_epoch_s": t_epoch}
+
+
+def bench_recipe(quick: bool) -> None:
+    """Section 6: each of RECIPE_VARIANTS beside the default, in one run."""
+    steps = 8 if quick else 30
+    print(f"\n## The CPU recipe's training step (configs/demo_synthetic.yaml, 2 rooms, median of {steps} steps after "
+          f"one epoch)")
+    rows, base = [], None
+    for name, kw in RECIPE_VARIANTS.items():
+        try:
+            r = time_recipe(steps=steps, **kw)
+        except Exception as e:  # noqa: BLE001 - a setting this machine cannot run is a row, not a crash
+            rows.append({"setting": name, "steps_per_s": float("nan"), "rel": float("nan"), "first_epoch_s": float("nan"),
+                         "loss_diff": f"failed: {type(e).__name__}"})
+            continue
+        base = r if base is None else base
+        diff = max(abs(a - b) / abs(b) for a, b in zip(r["losses"], base["losses"]))
+        rows.append({"setting": name, "steps_per_s": r["steps_per_s"], "rel": r["steps_per_s"] / base["steps_per_s"],
+                     "first_epoch_s": r["first_epoch_s"], "loss_diff": f"{diff:.1e}"})
+    print(_table(rows, ["setting", "steps_per_s", "rel", "first_epoch_s", "loss_diff"],
+                 {"steps_per_s": "{:.2f}", "rel": "{:.2f}x", "first_epoch_s": "{:.1f}"}))
+    print("(loss_diff: the largest relative difference of the first 3 steps' losses from the default's)")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m mi_lib.experiments.bench",
                                 description=" ".join(__doc__.split("\n\n")[0].split()))  # the first paragraph
     p.add_argument("--device", default="auto")
     p.add_argument("--quick", action="store_true", help="fewer steps and presets")
-    p.add_argument("--only", default="", help="comma list of sections: step,presets,inference,data,write")
+    p.add_argument("--only", default="", help="comma list of sections: step,presets,inference,data,write,recipe")
     a = p.parse_args(argv)
     device = torch.device("cuda" if a.device == "auto" and torch.cuda.is_available() else
                           ("cpu" if a.device == "auto" else a.device))
-    only = set(a.only.split(",")) if a.only else {"step", "presets", "inference", "data", "write"}
+    only = set(a.only.split(",")) if a.only else {"step", "presets", "inference", "data", "write", "recipe"}
     name = torch.cuda.get_device_name(device) if device.type == "cuda" else f"CPU, {torch.get_num_threads()} threads"
     print(f"# mi_lib benchmark on {name}, torch {torch.__version__}")
     steps = 2 if a.quick else 3
@@ -202,6 +273,8 @@ def main(argv=None) -> int:
         bench_data(a.quick)
     if "write" in only:
         bench_make_synthetic(a.quick)
+    if "recipe" in only:
+        bench_recipe(a.quick)
     return 0
 
 
