@@ -88,10 +88,12 @@ bench: $(STAMP)
 gpu-check: $(STAMP)
 	$(PY) -m mi_lib.experiments.gpu_check $(GPU_CHECK_ARGS)
 
-## re-execute every notebook in place from a clean kernel (outputs are stored in git)
+## re-execute every notebook in place from a clean kernel (outputs are stored in git), then store them light: no
+## widget state, PNGs re-encoded smaller within what a reader sees (mi_lib.lessons.course lighten; prints the sizes)
 notebooks: $(STAMP)
 	cd notebooks && for nb in [0-9]*.ipynb; do \
 	  ../$(PY) -m nbconvert --to notebook --execute --inplace --ExecutePreprocessor.timeout=600 "$$nb" || exit 1; done
+	$(PY) -m mi_lib.lessons.course lighten notebooks
 
 ## the student edition: every notebook with its exercise solutions removed and outputs cleared (runs/ is not in git)
 student: $(STAMP)

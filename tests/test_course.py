@@ -108,7 +108,7 @@ def test_make_student_writes_every_notebook_without_solutions(tmp_path):
                 assert a["source"] == b["source"] and a["metadata"]["nbgrader"] == b["metadata"]["nbgrader"]
             elif not a.get("metadata", {}).get("nbgrader", {}).get("solution"):
                 assert a["source"] == b["source"]
-        assert len(text) < 0.25 * len(src.read_text()), f"{p.name}: the student edition is not small"
+        assert "image/png" not in text, f"{p.name}: the student edition stores a figure"  # small, light course or not
     with pytest.raises(ValueError):
         write_student_edition(ROOT / "notebooks", ROOT / "notebooks")
 

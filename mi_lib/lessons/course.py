@@ -24,23 +24,32 @@ markdown), indented as the region was, and every output is cleared.
   must fail in the student edition, read off the cells' syntax (a name only the solution binds, read unconditionally).
 * :func:`cell_slice` - the earlier cells a cell needs (the ones binding the names it reads, transitively), so a test
   can run one widget cell and its set-up instead of the whole notebook (the browser test).
+* :func:`lighten_notebook`, :func:`lighten_png` - the notebooks as stored in git (``make notebooks`` runs
+  ``python -m mi_lib.lessons.course lighten notebooks`` after executing them): no widget state, PNGs re-encoded
+  within a bound a reader cannot see; text outputs, sources and cell ids untouched.
 """
 from __future__ import annotations
 
 import argparse
 import ast
+import base64
 import builtins
 import copy
 import hashlib
+import io
 import json
 import sys
 from pathlib import Path
+
+import numpy as np
+from PIL import Image  # Pillow: matplotlib's own dependency
 
 from mi_lib.cli import user_errors
 from mi_lib.data.io import write_text
 
 __all__ = ["BEGIN", "END", "student_source", "student_notebook", "exercises", "write_student_edition",
-           "graded_results", "check_failure_reasons", "cell_slice", "cell_seconds", "main"]
+           "graded_results", "check_failure_reasons", "cell_slice", "cell_seconds", "lighten_png", "lighten_notebook",
+           "notebook_weight", "lighten_folder", "weight_table", "main"]
 
 BEGIN, END = "### BEGIN SOLUTION", "### END SOLUTION"
 MD_BEGIN, MD_END = "=== BEGIN SOLUTION ===", "=== END SOLUTION ==="
@@ -329,6 +338,161 @@ def cell_seconds(cell: dict) -> float:
     return max(0.0, (t1 - t0).total_seconds())
 
 
+# --- the notebooks as stored in git: light (no widget state, PNGs re-encoded within a bound a reader cannot see) ---
+
+WIDGET_VIEW = "application/vnd.jupyter.widget-view+json"
+# What a re-encoded PNG may change (measured on the course's 65 figures; see lighten_png): in a smooth 8x8 block
+# (a flat area or a gentle ramp: its colours span <= SMOOTH_RANGE levels per channel), where the eye sees a shift as
+# a tint or a contour line, the block's mean colour moves <= SMOOTH_SHIFT levels of 255; elsewhere (edges, text,
+# texture, which mask it) no channel of a pixel moves more than MAX_SHIFT.
+BLOCK, SMOOTH_RANGE, SMOOTH_SHIFT, MAX_SHIFT = 8, 12, 2.5, 24
+LEVELS = (32, 64)  # per-channel level sets tried (0..255, black and white exact); 64 levels move a channel <= 2
+
+
+def _levels(a, n: int):
+    """Pixels ``a`` (uint8) rounded to ``n`` levels per channel spanning 0..255 (the levels are fixed points)."""
+    k = n - 1
+    return np.rint(np.rint(a * (k / 255.0)) * (255.0 / k)).astype(np.uint8)
+
+
+def _blocks(x, reduce):
+    """``reduce`` (np.max, np.min, np.mean) of ``x`` (H, W, 3) over BLOCK x BLOCK blocks (edge-padded): (h, w, 3)."""
+    h, w = -(-x.shape[0] // BLOCK), -(-x.shape[1] // BLOCK)
+    x = np.pad(x, ((0, h * BLOCK - x.shape[0]), (0, w * BLOCK - x.shape[1]), (0, 0)), mode="edge")
+    return reduce(x.reshape(h, BLOCK, w, BLOCK, 3), axis=(1, 3))
+
+
+def _looks_the_same(a, y) -> bool:
+    """Whether pixels ``y`` keep what a reader sees of pixels ``a`` (the bound above the constants)."""
+    d = y.astype(np.float64) - a
+    smooth = (_blocks(a, np.max).astype(int) - _blocks(a, np.min)).max(axis=2) <= SMOOTH_RANGE
+    shift = np.abs(_blocks(d, np.mean)).max(axis=2)
+    return bool(np.abs(d).max() <= MAX_SHIFT and np.all(shift[smooth] <= SMOOTH_SHIFT))
+
+
+def _png_bytes(a, dpi) -> bytes:
+    """RGB pixels ``a`` as PNG (zlib level 9): an exact palette image when they hold <= 256 colours, else RGB."""
+    flat = a.reshape(-1, 3).astype(np.uint32)
+    colours, index = np.unique(flat[:, 0] << 16 | flat[:, 1] << 8 | flat[:, 2], return_inverse=True)
+    if len(colours) <= 256:
+        im = Image.frombytes("P", (a.shape[1], a.shape[0]), index.astype(np.uint8).tobytes())
+        im.putpalette(np.stack([colours >> 16, colours >> 8 & 255, colours & 255], 1).astype(np.uint8).tobytes())
+    else:
+        im = Image.fromarray(a)
+    buf = io.BytesIO()
+    im.save(buf, format="PNG", optimize=True, **({"dpi": dpi} if dpi else {}))
+    return buf.getvalue()
+
+
+def _palette(a):
+    """Pixels ``a`` in 256 colours (Pillow's MAXCOVERAGE method with k-means refinement)."""
+    return np.asarray(Image.fromarray(a).quantize(256, method=Image.Quantize.MAXCOVERAGE, kmeans=4).convert("RGB"))
+
+
+def lighten_png(png: bytes) -> bytes:
+    """PNG bytes ``png`` re-encoded smaller, keeping what a reader sees: of three re-quantisations of its pixels,
+    a 256-colour palette (:func:`_palette`), 32 and 64 levels per channel, the one that keeps the bound above the
+    constants and encodes smallest (64 levels always keeps it: no channel moves more than 2 of 255); pixels left
+    with <= 256 colours are stored as an exact palette; zlib level 9; the size and dpi are kept. Pixels already
+    light (<= 256 colours, or on the levels) are only re-encoded, so ``lighten_png(lighten_png(x)) ==
+    lighten_png(x)``. Returns ``png`` itself when nothing smaller comes out, when it has a transparent pixel (what
+    shows through depends on the page) or more than 8 bits per channel."""
+    im = Image.open(io.BytesIO(png))
+    if im.mode not in ("RGB", "RGBA", "P", "L", "LA") or png[24] > 8:  # png[24]: the IHDR bit depth
+        return png
+    dpi, rgba = im.info.get("dpi"), np.asarray(im.convert("RGBA"))
+    if rgba[..., 3].min() < 255:
+        return png
+    a = np.ascontiguousarray(rgba[..., :3])
+    if Image.fromarray(a).getcolors(256) is not None or any(np.array_equal(_levels(a, n), a) for n in LEVELS):
+        out = _png_bytes(a, dpi)
+    else:
+        tries = [_palette(a)] + [_levels(a, n) for n in LEVELS]
+        out = min((_png_bytes(y, dpi) for y in tries if _looks_the_same(a, y)), key=len)
+    return out if len(out) < len(png) else png
+
+
+def _text(value) -> str:
+    """A notebook's multi-line string field (a string, or a list of lines) as one string."""
+    return "".join(value) if isinstance(value, list) else value
+
+
+def lighten_notebook(nb: dict) -> dict:
+    """A copy of notebook ``nb`` (nbformat 4 dict) as it is stored in git:
+
+    * the widget state (``metadata.widgets``) dropped: every widget's models, the Image's PNG among them - the same
+      bytes as the default view's static PNG output under it (mi_lib.lessons.widgets), which stays;
+    * a widget-view output's model id blanked ("": ipywidgets' mark for a view whose model is gone): a trusted
+      notebook in JupyterLab hides the view instead of showing "Error displaying widget: model not found" and
+      logging the error; an untrusted one, nbconvert and GitHub show its text/plain, as before. A widget-view entry
+      beside an image in the same output is dropped (the image is what renders without a kernel);
+    * every image/png re-encoded by :func:`lighten_png`.
+
+    Sources, cell ids, every text output and every other field stay as they are; idempotent."""
+    nb = copy.deepcopy(nb)
+    nb.get("metadata", {}).pop("widgets", None)
+    for cell in nb["cells"]:
+        for out in cell.get("outputs", []):
+            data = out.get("data", {})
+            if WIDGET_VIEW in data and any(k.startswith("image/") for k in data):
+                del data[WIDGET_VIEW]
+            elif WIDGET_VIEW in data:
+                data[WIDGET_VIEW] = {**data[WIDGET_VIEW], "model_id": ""}
+            if "image/png" in data:
+                png = base64.b64decode(_text(data["image/png"]))
+                light = lighten_png(png)
+                if light is not png:
+                    data["image/png"] = base64.b64encode(light).decode()
+    return nb
+
+
+def _stored(nb: dict) -> str:
+    """``nb`` as nbformat writes it (sorted keys, one-space indent, a final newline)."""
+    return json.dumps(nb, sort_keys=True, indent=1, ensure_ascii=False) + "\n"
+
+
+def notebook_weight(nb: dict) -> dict[str, int]:
+    """Bytes of notebook ``nb`` as stored: {"stored": the whole file, "widget_state": its metadata.widgets,
+    "png": its base64 image/png outputs}."""
+    state = nb.get("metadata", {}).get("widgets")
+    return {"stored": len(_stored(nb).encode()),
+            "widget_state": 0 if state is None else len(json.dumps(state, sort_keys=True, indent=1).encode()),
+            "png": sum(len(_text(o["data"]["image/png"])) for c in nb["cells"] for o in c.get("outputs", [])
+                       if "image/png" in o.get("data", {}))}
+
+
+def lighten_folder(paths) -> list[dict]:
+    """Store every course notebook among ``paths`` (``NN_*.ipynb`` files, or folders holding them) light, in place
+    and atomically (a notebook already light is not rewritten). Rows {"notebook", "before", "after"}, the last two
+    :func:`notebook_weight` dicts. ValueError when ``paths`` name no course notebook."""
+    found = []
+    for p in map(Path, paths):
+        found += sorted(p.glob("[0-9][0-9]_*.ipynb")) if p.is_dir() else [p]
+    if not found:
+        raise ValueError(f"no course notebooks (NN_*.ipynb) in {' '.join(map(str, paths))}")
+    rows = []
+    for p in found:
+        text = p.read_text()
+        nb = json.loads(text)
+        light = lighten_notebook(nb)
+        if _stored(light) != text:
+            write_text(p, _stored(light))
+        rows.append({"notebook": p.name, "before": notebook_weight(nb), "after": notebook_weight(light)})
+    return rows
+
+
+def weight_table(rows: list[dict]) -> str:
+    """The size table of :func:`lighten_folder`'s rows, in MB, with a total line."""
+    mb = lambda n: f"{n / 1e6:8.2f}"  # noqa: E731
+    lines = [f"{'notebook':36s} {'MB before':>9s} {'after':>8s} {'widgets':>8s} {'PNG':>8s} {'PNG after':>9s}"]
+    total = {k: {w: sum(r[k][w] for r in rows) for w in ("stored", "widget_state", "png")} for k in ("before", "after")}
+    for r in rows + [{"notebook": "all", **total}]:
+        b, a = r["before"], r["after"]
+        lines.append(f"{r['notebook']:36s} {mb(b['stored']):>9s} {mb(a['stored'])} {mb(b['widget_state'])} "
+                     f"{mb(b['png'])} {mb(a['png']):>9s}")
+    return "\n".join(lines)
+
+
 @user_errors
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m mi_lib.lessons.course", description=__doc__.split("\n\n")[0])
@@ -338,10 +502,15 @@ def main(argv=None) -> int:
     st.add_argument("--out", default="runs/student")
     ls = sub.add_parser("list", help="print the exercise table of the course")
     ls.add_argument("--src", default="notebooks")
+    lt = sub.add_parser("lighten", help="store notebooks light, in place (no widget state, PNGs re-encoded smaller; "
+                                         "text outputs, sources and cell ids unchanged); prints the size table")
+    lt.add_argument("paths", nargs="+", help="NN_*.ipynb notebooks, or folders holding them")
     a = ap.parse_args(argv)
     if a.cmd == "student":
         paths = write_student_edition(Path(a.src), Path(a.out))
         print(f"student edition: {len(paths)} notebooks in {a.out} (solutions removed, outputs cleared)")
+    elif a.cmd == "lighten":
+        print(weight_table(lighten_folder(a.paths)))
     else:
         for p in sorted(Path(a.src).glob("[0-9][0-9]_*.ipynb")):
             for ex in exercises(json.loads(p.read_text())):
