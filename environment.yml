@@ -18,6 +18,7 @@ dependencies:
       - h5py>=3.8
       - plyfile>=1.0
       - scipy>=1.10
+      - pillow>=9.0
       - pytest>=7.4
       - nbval>=0.11
       - jupyterlab>=4.0

@@ -14,7 +14,7 @@ NOTEBOOKS = sorted((ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))
 # import names of the declared dependencies (pyproject) and the standard library
 IMPORT_NAMES = {"torch": "torch", "torchvision": "torchvision", "numpy": "numpy", "matplotlib": "matplotlib",
                 "ipywidgets": "ipywidgets", "opencv-python-headless": "cv2", "tqdm": "tqdm", "pyyaml": "yaml",
-                "h5py": "h5py", "plyfile": "plyfile", "scipy": "scipy", "jupyterlab": "jupyterlab",
+                "h5py": "h5py", "plyfile": "plyfile", "scipy": "scipy", "pillow": "PIL", "jupyterlab": "jupyterlab",
                 "ipykernel": "ipykernel", "nbformat": "nbformat", "evo": "evo", "pytest": "pytest", "nbval": "nbval",
                 "nbconvert": "nbconvert", "playwright": "playwright", "pytest-xdist": "xdist"}
 
