@@ -29,6 +29,7 @@ __all__ = [
     "depth_consistency_loss",
     "total",
     "NonFiniteLoss",
+    "known_speed_loss",
 ]
 
 class NonFiniteLoss(RuntimeError):
@@ -382,3 +383,22 @@ def _total(inputs, outputs, sources, scales, tau, gamma, alpha, per_pixel_min, a
     out["automask_frac"] = automask_frac
     out["loss"] = photometric + tau * smoothness + gamma * consistency
     return out
+
+
+def known_speed_loss(outputs: Mapping, frame_ids: Sequence[int], speed: float) -> torch.Tensor:
+    """PackNet-SfM's weak velocity supervision: the mean over sources f and the batch of |‖t‖ - speed |f|| (metres),
+    for the initial ``outputs[("T_init", f)]`` and the composed ``outputs[("T", f)]`` translation (each (B, 4, 4)
+    ``T_src_tgt``; the initial one once when they are the same tensor). ``speed``: the camera's known speed, metres
+    per frame of ``frame_ids`` offset (``train.known_speed``). With it the translation, and so the depth and S,
+    are metric. 0-dim float32 tensor."""
+    terms = []
+    for f in frame_ids:
+        if f == 0:
+            continue
+        T, T0 = _get(outputs, ("T", f), "outputs"), outputs.get(("T_init", f))
+        for M in ([T] if T0 is None or T0 is T else [T0, T]):
+            t = M[:, :3, 3].float()
+            terms.append((t.norm(dim=1) - float(speed) * abs(f)).abs().mean())
+    if not terms:
+        raise ValueError(f"known_speed_loss: frame_ids must contain a source besides 0, got {tuple(frame_ids)}")
+    return torch.stack(terms).mean()

@@ -9,7 +9,8 @@ Depth. The Monodepth2 depth decoder's sigmoid output sigma (B, 1, H_s, W_s) is t
   With ``recipe.rel_normalize`` (a CPU-recipe switch) r is divided by its geometric mean over the image, so S is the
   image's geometric-mean depth: otherwise the decoder can put the metres into r itself (r spans 100x) and leave S
   a constant, which is what the first shipped models did (``python -m mi_lib.experiments.scale_report``).
-Pose. ``ResidualPoseNet`` (Sec. 3.3) gives the final ``T_src_tgt`` per source; the synthesized views used by the
+Pose. ``ResidualPoseNet`` (Sec. 3.3) gives the final ``T_src_tgt`` per source (with ``recipe.pose_init =
+"geometry"`` its initial pose ``A_0`` is the batch's ("T_geo", f), OpenCV's essential matrix, mi_lib/data/geo_pose.py); the synthesized views used by the
 loss warp the original source once with that pose (Eq. 2, 4), for each scale's depth upsampled to full size
 (Monodepth2), or, with ``recipe.v1_multiscale``, the source at scale s with the depth at scale s (Monodepth v1).
 ``forward(..., poses=...)`` takes the poses from elsewhere instead (the GT ones of :func:`gt_poses`, for the
@@ -154,6 +155,19 @@ class MonoIndoor(nn.Module):
         return self.depth_forward(images)[("depth", 0, 0)]
 
     # ----------------------------------------------------------------------------------------------- batch
+    def _init_poses(self, inputs: dict) -> torch.Tensor | None:
+        """(B * n_src, 4, 4) the batch's geometric initial poses ("T_geo", f), sources in order, when
+        ``recipe.pose_init`` is "geometry" (mi_lib/data/geo_pose.py); None with the PoseNet (the paper)."""
+        if getattr(self.config.recipe, "pose_init", "posenet") != "geometry":
+            return None
+        sources = [f for f in self.frame_ids if f != 0]
+        missing = [f for f in sources if ("T_geo", f) not in inputs]
+        if missing:
+            raise ValueError(f"model.recipe.pose_init = 'geometry' needs the batch's ('T_geo', f) for sources "
+                             f"{missing}: build the dataset with mi_lib.data.loader.make_dataset (it attaches "
+                             f"mi_lib.data.geo_pose's table)")
+        return torch.cat([inputs[("T_geo", f)] for f in sources])
+
     def forward(self, inputs: dict, compute_source_depth: bool = True, poses: dict | None = None) -> dict:
         """The outputs dict of a batch (see the class docstring). ``compute_source_depth``: also the sources' depth
         ("depth_src", f), for Eq. 6. ``poses``: {f: ``T_src_tgt`` (B, 4, 4)} for every source f, used in place of the
@@ -186,8 +200,10 @@ class MonoIndoor(nn.Module):
             T_given = torch.cat([poses[f] for f in sources])
             pose = {"T": T_given, "T_init": T_given, "T_res": [], "views": []}
         else:
+            init = self._init_poses(inputs)  # the geometric A_0, or None: the initial PoseNet runs
             pose = self.pose_net(target.repeat(n, 1, 1, 1), src_aug, later,
-                                 outputs[("depth", 0, 0)].repeat(n, 1, 1, 1), K, inv_K)
+                                 outputs[("depth", 0, 0)].repeat(n, 1, 1, 1), K, inv_K,
+                                 **({} if init is None else {"init": init}))
         v1 = self.config.recipe.v1_multiscale
         for j, f in enumerate(sources):
             sl = slice(B * j, B * (j + 1))

@@ -53,6 +53,10 @@ CHECKS: dict[str, tuple] = {
     "model.max_depth": (_positive, "> 0"),
     "model.d_max": (_positive, "> 0"),
     "model.num_residual": (_non_negative, ">= 0"),
+    "model.recipe.pose_init": (lambda v: v in ("posenet", "geometry"), "'posenet' or 'geometry'"),
+    "model.recipe.pose_init_upscale": (_at_least_one, ">= 1"),
+    "train.known_speed": (_non_negative, ">= 0 (0: off)"),
+    "train.known_speed_weight": (_non_negative, ">= 0"),
 }
 
 
@@ -99,6 +103,9 @@ def check_config(cfg: Config) -> Config:
         raise ValueError(f"config model.max_depth = {cfg.model.max_depth!r}: must be > model.min_depth "
                          f"({cfg.model.min_depth!r})")
     _check_frames_and_scales(cfg)
+    if cfg.model.recipe.pose_init == "geometry" and d.name != "synthetic":
+        raise ValueError(f"config model.recipe.pose_init = 'geometry': built for data.name = 'synthetic' only (the "
+                         f"frames are re-rendered at a larger size); got data.name = {d.name!r}")
     bad = [e for e in cfg.train.lr_decay_epochs if not e >= 0]
     if bad:
         raise ValueError(f"config train.lr_decay_epochs = {list(cfg.train.lr_decay_epochs)!r}: epochs must be >= 0")

@@ -26,6 +26,11 @@ class ModelRecipe:
     rel_normalize: bool = False     # relative depth / its geometric mean per image, so S is the image's
                                     # geometric-mean depth and the decoder cannot absorb the scale (identifiable S)
     scale_fc_act: str = "relu"      # relu (the paper) | leaky (no FC unit can die, mi_lib.experiments.scale_report)
+    pose_init: str = "posenet"      # posenet (the paper: the initial PoseNet gives A_0) | geometry (A_0 from OpenCV's
+                                    # essential matrix on the frames at pose_init_upscale x the size, translation at
+                                    # the world's known speed, mi_lib/data/geo_pose.py: it replaces the PoseNet without
+                                    # residual blocks, the residual PoseNet refines it with them; synthetic world only)
+    pose_init_upscale: int = 3      # the geometry's frames are rendered at this many times data.height x data.width
 
 
 @dataclass
@@ -109,6 +114,10 @@ class TrainConfig:
     init_pose_from: str = ""        # checkpoint whose pose network (pose_net.*) starts this run; the depth starts
                                     # fresh (the two-stage CPU recipe, mi_lib/checkpoints/README.md)
     threads: int = 0                # torch.set_num_threads on CPU (0: leave as is)
+    known_speed: float = 0.0        # > 0: the camera's known speed, metres per kept frame; adds PackNet-SfM's weak
+                                    # velocity term |‖t‖ - v |f|| on the initial and the composed translation of
+                                    # every source f (0: off, the paper)
+    known_speed_weight: float = 1.0  # its weight in the loss (Eq. 7 + this x the term)
     recipe: TrainRecipe = field(default_factory=TrainRecipe)
     diagnostics: TrainDiagnostics = field(default_factory=TrainDiagnostics)
 

@@ -6,6 +6,7 @@ A sample is a dict with keys
     ("K", s), ("inv_K", s)  (4, 4) float32 intrinsics at level s, pixels
     "depth_gt"           (1, H, W) float32 metres, 0 = invalid (present when the source has depth)
     ("T_gt", f)          (4, 4) float32 T_src_tgt for source f: target-camera points -> frame-f camera points
+    ("T_geo", f)         (4, 4) float32 an estimated T_src_tgt (the geometric initial pose, mi_lib/data/geo_pose.py)
 All datasets (synthetic and real) build it through :func:`make_sample`, so the layout is identical.
 """
 from __future__ import annotations
@@ -61,7 +62,7 @@ _FLIP = np.diag([-1.0, 1.0, 1.0, 1.0])
 
 def make_sample(frames: dict, K: np.ndarray, height: int, width: int, num_scales: int = 4,
                 depth_gt: np.ndarray | None = None, poses_c2w: dict | None = None, color_aug: bool = False,
-                flip: bool = False, rng: np.random.Generator | None = None) -> dict:
+                flip: bool = False, rng: np.random.Generator | None = None, init_poses: dict | None = None) -> dict:
     """Build one training/evaluation sample.
 
     Args:
@@ -75,6 +76,8 @@ def make_sample(frames: dict, K: np.ndarray, height: int, width: int, num_scales
         flip: mirror every frame horizontally. K stays valid after the new principal point cx' = W - 1 - cx, and
             the GT pose becomes F T F with F = diag(-1, 1, 1, 1) (the mirrored world), so geometry stays consistent.
         rng: random generator for the jitter (defaults to a fresh unseeded one).
+        init_poses: {source id: (4, 4) T_src_tgt} estimated elsewhere (the geometric initial pose,
+            :mod:`mi_lib.data.geo_pose`) -> ("T_geo", f), flipped like the GT pose (F T F).
     Returns:
         the sample dict described in the module docstring.
     """
@@ -94,6 +97,9 @@ def make_sample(frames: dict, K: np.ndarray, height: int, width: int, num_scales
         sample["depth_gt"] = _depth_entry(depth_gt, height, width, flip)
     if poses_c2w is not None:
         sample.update(_relative_poses(poses_c2w, frames, flip))
+    for f, T in (init_poses or {}).items():
+        T = np.asarray(T, dtype=np.float64)
+        sample[("T_geo", f)] = torch.from_numpy((_FLIP @ T @ _FLIP if flip else T).astype(np.float32))
     return sample
 
 

@@ -10,6 +10,7 @@ import random
 import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
+from mi_lib.data.geo_pose import attach_pose_table
 from mi_lib.data.registry import get_dataset
 
 __all__ = ["make_dataset", "dataset_kwargs", "EpochSampler", "SeededView", "make_loader", "to_device"]
@@ -24,11 +25,19 @@ def make_dataset(cfg, split: str, depth: bool | None = None, protocol=None):
     score or supervise on the training frames (``evaluate --split train``, ``upper_bound``). The synthetic world
     renders its depth in memory and always has it. ``protocol``: the evaluation protocol
     (:func:`mi_lib.data.registry.get_protocol`) whose ``input_crop`` region the dataset must feed (NYUv2's test
-    images); None keeps the dataset's default, which is the default protocol's.
+    images); None keeps the dataset's default, which is the default protocol's. With
+    ``model.recipe.pose_init = "geometry"`` a synthetic dataset gets its geometric initial poses
+    (:func:`mi_lib.data.geo_pose.attach_pose_table`).
     """
-    return get_dataset(cfg.data.name, root=cfg.data.root or None, split=split, height=cfg.data.height,
-                       width=cfg.data.width, frame_ids=tuple(cfg.model.frame_ids),
-                       **dataset_kwargs(cfg, split, depth, protocol))
+    ds = get_dataset(cfg.data.name, root=cfg.data.root or None, split=split, height=cfg.data.height,
+                     width=cfg.data.width, frame_ids=tuple(cfg.model.frame_ids),
+                     **dataset_kwargs(cfg, split, depth, protocol))
+    rec = cfg.model.recipe
+    if rec.pose_init == "geometry" and len(cfg.model.frame_ids) > 1 and hasattr(ds, "init_poses"):
+        # the samples carry ("T_geo", f): the model's initial pose (mi_lib/data/geo_pose.py), once per world, cached;
+        # translation at train.known_speed when set, else the world's own speed
+        attach_pose_table(ds, rec.pose_init_upscale, cfg.train.known_speed or None)
+    return ds
 
 
 def dataset_kwargs(cfg, split: str, depth: bool | None = None, protocol=None) -> dict:

@@ -3,7 +3,8 @@ the reference it has to beat: ``python -m mi_lib.evaluate.diagnose CHECKPOINT [-
 
 On the model's own world (the checkpoint's config; the synthetic world by default), the test split:
 
-* **depth** (Sec. 4.1's protocol: AbsRel, median scaled per image) next to a constant depth and the **layout
+* **depth** (Sec. 4.1's protocol: AbsRel, median scaled per image; also without it: as predicted, the metric
+  AbsRel, and with one dataset-level scale) next to a constant depth and the **layout
   prior**, the training split's mean relative depth map, one map for every image
   (:func:`mi_lib.experiments.upper_bound.layout_prior`); a row that does not beat the layout prior ignores its input;
 * **input dependence**: the per-pixel spread across the test images of the median-normalised prediction, over the
@@ -40,7 +41,8 @@ from mi_lib.evaluate.metrics import average_errors, evaluate_depth
 from mi_lib.evaluate.protocols import evaluate_depth_model, protocol_for
 from mi_lib.model import gt_poses
 
-__all__ = ["LayoutPrior", "layout_prior", "spearman", "scale_vs_room", "input_dependence", "sigmoid_use", "pose_errors", "photometric_ratio", "median_scaled", "diagnose",
+__all__ = ["LayoutPrior", "layout_prior", "spearman", "scale_vs_room", "input_dependence", "sigmoid_use", "pose_errors",
+           "photometric_ratio", "median_scaled", "metric_errors", "diagnose",
            "format_diagnosis", "main"]
 
 
@@ -193,6 +195,19 @@ def median_scaled(depth: torch.Tensor, gt: torch.Tensor, min_depth: float = 0.1,
     return depth * torch.stack(r).view(-1, 1, 1, 1)
 
 
+def metric_errors(pred: torch.Tensor, gt: torch.Tensor, ratios, min_depth: float, max_depth: float) -> dict:
+    """AbsRel without per-image median scaling: preds, gts (N, H, W) metres of one size; ``ratios`` the per-image
+    median ratios median(gt) / median(pred). {"abs_rel_metric": as predicted (scale 1), "abs_rel_global": times
+    one dataset-level scale, the median of the ratios, "scale_ratio_median": that scale (1: metric)}."""
+    g = float(np.median(np.asarray(ratios, dtype=np.float64)))
+    out = {}
+    for name, k in (("abs_rel_metric", 1.0), ("abs_rel_global", g)):
+        errs = [evaluate_depth(t, p * k, min_depth, max_depth, None, False)[0]["abs_rel"] for p, t in zip(pred, gt)]
+        out[name] = float(np.mean(errs))
+    out["scale_ratio_median"] = g
+    return out
+
+
 @torch.no_grad()
 def _collect(model, prior, test, n: int, min_depth: float, max_depth: float) -> dict:
     """One pass over the first ``n`` test items: predictions, sigmas, GT, poses and each batch's Eq. 3 losses of
@@ -243,6 +258,7 @@ def diagnose(model, cfg, split: str = "test", max_samples: int = 0, progress: bo
         loss = {k: float(np.average(v, weights=w)) for k, v in c["loss"].items()}  # per image
         rep.update({f"{k}_loss_over_gt": loss[k] / loss["gt"] for k in ("model", "layout_prior", "constant")})
     rep["abs_rel_over_layout_prior"] = rep["abs_rel"] / rep["abs_rel_layout_prior"]
+    rep.update(metric_errors(pred, gt, res["ratios"], proto.min_depth, proto.max_depth))
     if c["T"]:
         rep["pose"] = pose_errors(torch.cat(c["T"]), torch.cat(c["T_gt"]))
         rep["pose_initial"] = pose_errors(torch.cat(c["T_init"]), torch.cat(c["T_gt"]))
@@ -260,6 +276,8 @@ def format_diagnosis(rep: dict, name: str = "model") -> str:
     lines = [f"{name}: {rep['n']} test images",
              f"  depth AbsRel {f3(rep['abs_rel'])}  | layout prior {f3(rep['abs_rel_layout_prior'])} "
              f"(model / prior {f3(rep['abs_rel_over_layout_prior'])}), constant {f3(rep['abs_rel_constant'])}",
+             f"  without median scaling: AbsRel {f3(rep.get('abs_rel_metric'))} as predicted, "
+             f"{f3(rep.get('abs_rel_global'))} with one global scale (x{f3(rep.get('scale_ratio_median'))}; 1: metric)",
              f"  input dependence {f3(rep['input_dependence'])}  (0: one map for every image, 1: as varied as GT)",
              f"  sigmoid 5-95 % {f3(rep['sigmoid']['p05'])}-{f3(rep['sigmoid']['p95'])}, saturated "
              f"{100 * rep['sigmoid']['saturated']:.1f} % of pixels"]

@@ -135,7 +135,7 @@ class ResidualPoseNet(nn.Module):
         return full_precision_pose(aa[:, 0], t[:, 0])
 
     def forward(self, target: torch.Tensor, source: torch.Tensor, later: torch.Tensor, depth: torch.Tensor | None,
-                K: torch.Tensor, inv_K: torch.Tensor) -> dict:
+                K: torch.Tensor, inv_K: torch.Tensor, init: torch.Tensor | None = None) -> dict:
         """Estimate ``T_src_tgt`` for a batch of (target, source) pairs.
 
         Args:
@@ -143,11 +143,13 @@ class ResidualPoseNet(nn.Module):
             later: (B,) bool, source after target in time.
             depth: (B, 1, H, W) target depth, metres (needed when num_residual > 0).
             K, inv_K: (B, 4, 4) intrinsics at (H, W).
+            init: (B, 4, 4) ``A_0`` given (the geometric initial pose, ``model.recipe.pose_init = "geometry"``,
+                mi_lib/data/geo_pose.py): the initial PoseNet is not run and the residual blocks refine ``init``.
         Returns:
             dict with "T" (B, 4, 4) the final composed ``T_src_tgt`` (Eq. 15), "T_init" ``A_0``,
             "T_res" list of ``A_i``, "views" list of the intermediate synthesized views ``V_1..V_k`` (B, 3, H, W).
         """
-        A0 = self.initial(target, source, later)
+        A0 = self.initial(target, source, later) if init is None else full_precision(init)
         out = {"T_init": A0, "T_res": [], "views": []}
         if self.num_residual and depth is None:
             raise ValueError("residual pose estimation needs the target depth (B, 1, H, W)")

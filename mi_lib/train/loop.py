@@ -36,7 +36,7 @@ from mi_lib.train.device import dist_info
 from mi_lib.train.run_files import check_weights, clean_temp_files, last_good_text, save_good
 from mi_lib.train.runlock import run_lock
 from mi_lib.train.run import Run, setup
-from mi_lib.train.step import LOSS_TERMS, train_step
+from mi_lib.train.step import LOSS_TERMS, OPTIONAL_TERMS, train_step
 from mi_lib.losses import NonFiniteLoss
 from mi_lib.evaluate.protocols import validate
 
@@ -91,14 +91,15 @@ def _two_stage(cfg: Config, resume: bool, progress: bool, callback) -> dict:
 
 
 class _TermMeans:
-    """Means of the loss terms (``LOSS_TERMS``) over the steps since the last logged row."""
+    """Means of the loss terms (``LOSS_TERMS``, and ``OPTIONAL_TERMS`` when present) over the steps since the last
+    logged row."""
 
     def __init__(self):
         self.sums, self.n = {}, 0
 
     def add(self, terms: dict) -> None:
         self.n += 1
-        for k in LOSS_TERMS:
+        for k in LOSS_TERMS + OPTIONAL_TERMS:
             if k in terms:
                 self.sums[k] = self.sums.get(k, 0.0) + float(terms[k].detach())
 

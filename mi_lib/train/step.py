@@ -12,10 +12,11 @@ from mi_lib.config.schema import Config
 from mi_lib.train.device import amp_context, amp_scaler
 from mi_lib.model import gt_poses
 
-__all__ = ["train_step", "photometric_objective", "loss_weights", "oracle_poses", "LOSS_TERMS"]
+__all__ = ["train_step", "photometric_objective", "loss_weights", "oracle_poses", "LOSS_TERMS", "OPTIONAL_TERMS"]
 
 LOSS_TERMS = ("loss", "photometric", "smoothness", "consistency", "automask_frac")
-_CHECKED = ("loss", "photometric", "smoothness", "consistency")  # automask_frac is a fraction, not a loss
+OPTIONAL_TERMS = ("speed",)  # present only when their option is on (train.known_speed)
+_CHECKED = ("loss", "photometric", "smoothness", "consistency", "speed")  # automask_frac is a fraction, not a loss
 
 
 def loss_weights(cfg: Config) -> dict:
@@ -38,9 +39,14 @@ def photometric_objective(model, batch: dict, cfg: Config) -> dict:
     """The self-supervised objective, Eq. 7: the model on ``batch`` (the source depth only when the consistency
     weight ``train.gamma`` is positive; the GT poses in place of the pose network's with
     ``model.diagnostics.oracle_pose``, :func:`oracle_poses`), then :func:`mi_lib.losses.total` with
-    :func:`loss_weights` of ``cfg``."""
+    :func:`loss_weights` of ``cfg``; with ``train.known_speed`` > 0 plus ``train.known_speed_weight`` x
+    :func:`mi_lib.losses.known_speed_loss`."""
     outputs = model(batch, compute_source_depth=cfg.train.gamma > 0, poses=oracle_poses(batch, cfg))
-    return losses.total(batch, outputs, **loss_weights(cfg))
+    terms = losses.total(batch, outputs, **loss_weights(cfg))
+    if cfg.train.known_speed > 0:  # PackNet-SfM's weak velocity term (train.known_speed), logged as "speed"
+        terms["speed"] = losses.known_speed_loss(outputs, cfg.model.frame_ids, cfg.train.known_speed)
+        terms["loss"] = terms["loss"] + cfg.train.known_speed_weight * terms["speed"]
+    return terms
 
 
 def train_step(model, batch: dict, optimizer, cfg: Config, scaler=None, half=None, objective=None) -> dict:

@@ -61,7 +61,8 @@ class SyntheticDataset(torch.utils.data.Dataset):
         aug_seed: seeds the per-item augmentation generator (None = fresh entropy per item).
         device: torch device the renderer runs on (samples are returned on the CPU).
     Items: dict with ("color", f, s), ("color_aug", f, s), ("K", s), ("inv_K", s), "depth_gt" (1, H, W) metres,
-        ("T_gt", f) (4, 4) T_src_tgt for f != 0, "index" int, "scene" str.
+        ("T_gt", f) (4, 4) T_src_tgt for f != 0, "index" int, "scene" str; ("T_geo", f) (4, 4) the geometric
+        initial pose when ``init_poses`` is set (:func:`mi_lib.data.geo_pose.attach_pose_table`).
     """
 
     def __init__(self, split: str = "train", num_scenes: int | None = None, frames_per_scene: int | None = None,
@@ -96,6 +97,8 @@ class SyntheticDataset(torch.utils.data.Dataset):
         self._frames: OrderedDict = OrderedDict()
         self._scenes: dict = {}
         self._trajs: dict = {}
+        # (len, n_src, 4, 4) T_src_tgt per item and source (mi_lib.data.geo_pose.attach_pose_table), or None
+        self.init_poses = None
         self.trajectory(0)  # validate the trajectory parameters now, not inside a DataLoader worker
 
     # ---------------------------------------------------------------------------------------------- world
@@ -172,8 +175,11 @@ class SyntheticDataset(torch.utils.data.Dataset):
                 depth = d
         poses = {f: self.pose(si, k + f) for f in self.frame_ids}
         do_flip = self.flip and rng.random() < 0.5
+        init = None
+        if self.init_poses is not None:  # the geometric initial poses (model.recipe.pose_init = "geometry")
+            init = dict(zip([f for f in self.frame_ids if f != 0], self.init_poses[index]))
         sample = make_sample(frames, self.K, self.height, self.width, self.num_scales, depth_gt=depth,
-                             poses_c2w=poses, color_aug=self.color_aug, flip=do_flip, rng=rng)
+                             poses_c2w=poses, color_aug=self.color_aug, flip=do_flip, rng=rng, init_poses=init)
         sample["index"] = int(index)
         sample["scene"] = self.scene_name(si)
         return sample
