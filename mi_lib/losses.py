@@ -194,7 +194,9 @@ def smoothness_loss(disp: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
     return (gdx * torch.exp(-gix)).mean() + (gdy * torch.exp(-giy)).mean()
 
 
-# ---- Eq. 6: depth consistency. Depth consistency, MonoIndoor Eq. 6 (as SC-SfMLearner, Bian et al. 2019): the target depth moved into the source view against the source depth sampled there, in the source frame (SC-SfMLearner's code, the default) or in the target frame (the paper's wording).
+# ---- Eq. 6, depth consistency (as SC-SfMLearner, Bian et al. 2019): the target depth moved into the source view
+# against the source depth sampled there, in the source frame (SC-SfMLearner's code, the default) or in the target
+# frame (the paper's wording).
 def depth_consistency(
     depth_tgt: torch.Tensor,
     depth_src: torch.Tensor,
