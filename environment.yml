@@ -28,5 +28,7 @@ dependencies:
       - evo>=1.25
       - playwright>=1.40
       - pytest-xdist>=3.5
+      - onnx>=1.15
+      - onnxruntime>=1.17
       - -c constraints.txt
       - -e .[dev]
