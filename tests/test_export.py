@@ -8,7 +8,7 @@ import torch
 
 from mi_lib.checkpoint import load_pretrained
 from mi_lib.data.samples import embedded_clip
-from mi_lib.evaluate import export
+from mi_lib.evaluate import export, predict
 
 onnxruntime = pytest.importorskip("onnxruntime", reason='onnxruntime is absent (the optional extra: pip install -e ".[onnx]")')
 pytest.importorskip("onnx", reason='onnx is absent (the optional extra: pip install -e ".[onnx]")')
@@ -65,3 +65,23 @@ def test_export_user_errors_are_one_line(tmp_path, capsys):
     bad.write_bytes(b"not an onnx file")
     with pytest.raises(ValueError, match="cannot load ONNX model"):
         export.OnnxDepth(bad)
+
+
+def test_predict_with_the_onnxruntime_backend_gives_the_torch_depth_maps(tmp_path, capsys):
+    onnx_file = tmp_path / "full.onnx"
+    assert export.main(["full", "--onnx", str(onnx_file)]) == 0
+    frames = embedded_clip() / "rgb"
+    assert predict.main([str(frames), "--out", str(tmp_path / "t"), "--shipped", "full"]) == 0
+    assert predict.main([str(frames), "--out", str(tmp_path / "o"), "--backend", "onnxruntime",
+                         "--onnx", str(onnx_file)]) == 0
+    maps = sorted((tmp_path / "t").glob("*_depth.npy"))
+    assert len(maps) == 16
+    for m in maps:  # resized back to 320x240 bilinearly: differences no larger than the network's
+        assert np.abs(np.load(m) - np.load(tmp_path / "o" / m.name)).max() <= ATOL["full"]
+    capsys.readouterr()
+    assert predict.main([str(frames), "--out", str(tmp_path / "x"), "--backend", "onnxruntime"]) == 2
+    assert predict.main([str(frames), "--out", str(tmp_path / "x"), "--onnx", str(onnx_file)]) == 2
+    assert predict.main([str(frames), "--out", str(tmp_path / "x"), "--backend", "onnxruntime",
+                         "--onnx", str(onnx_file), "--height", "96"]) == 2
+    err = [l for l in capsys.readouterr().err.splitlines() if l.startswith("error:")]
+    assert len(err) == 3 and "needs --onnx" in err[0] and "only with --backend" in err[1] and "64x96" in err[2]

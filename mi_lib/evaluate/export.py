@@ -60,6 +60,7 @@ def export_onnx(model: nn.Module, path, height: int, width: int, opset: int = OP
     path = Path(path)
     with atomic_path(path, suffix=".onnx") as tmp, torch.no_grad(), warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="Constant folding")  # the decoder's strided slices: harmless
+        warnings.filterwarnings("ignore", message="You are using the legacy TorchScript")  # dynamo=False, chosen
         # the networks' input checks read channel counts, constant for a fixed input size (tests/test_export.py's
         # parity test is the guard that the trace is right)
         warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)
