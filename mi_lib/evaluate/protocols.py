@@ -34,7 +34,7 @@ from mi_lib.data.io import check_writable
 from mi_lib.data.loader import make_dataset
 from mi_lib.data.synthetic.dataset import SyntheticDataset
 from mi_lib.evaluate.figures import save_depth_figures
-__all__ = ["validate", "Protocol", "protocol_for", "evaluate_depth_model", "synthetic_pose_sequences", "evaluate_poses",
+__all__ = ["validate", "Protocol", "protocol_for", "evaluate_depth_model", "SCALINGS", "evaluate_scaled", "synthetic_pose_sequences", "evaluate_poses",
            "format_table", "main",
            "TABLE_COLUMNS", "default_out"]
 
@@ -63,20 +63,26 @@ def _check_input_region(dataset, protocol: Protocol) -> None:
 
 @torch.no_grad()
 def evaluate_depth_model(model, dataset, protocol: Protocol | None = None, device="cpu", max_samples: int = 0,
-                         batch_size: int = 4, progress: bool = True, keep_predictions: int = 0) -> dict:
+                         batch_size: int = 4, progress: bool = True, keep_predictions: int = 0,
+                         scale: float | None = None, constant: float | None = None) -> dict:
     """Depth metrics of ``model`` on every sample with "depth_gt" (metres), and the constant-depth reference.
 
     Predictions are upsampled (bilinear) to the GT size; crops given at 640x480 are mapped onto it
     (:meth:`Protocol.crop_at`: into the protocol's ``input_crop`` region, which must be the one ``dataset`` feeds).
-    Returns {"model": mean errors, "constant_depth": mean errors of a constant prediction (median scaled),
-    "ratios": per-image median ratios, "n": images, "predictions": first ``keep_predictions`` (image, pred, gt),
-    "per_image" / "per_image_constant": each image's errors, "scenes": each image's scene}.
+    ``scale``: score ``scale`` x the prediction, without per-image median scaling (1.0: the depth as predicted, in
+    metres; None: the protocol's per-image median scaling). ``constant``: the constant reference at that depth,
+    unscaled (None: a constant median scaled per image, the strongest constant).
+    Returns {"model": mean errors, "constant_depth": mean errors of the constant prediction,
+    "ratios": per-image median ratios (1 with ``scale``), "constant_ratios": each image's GT median, "n": images,
+    "predictions": first ``keep_predictions`` (image, pred, gt), "per_image" / "per_image_constant": each image's
+    errors, "scenes": each image's scene}.
     """
     protocol = protocol or Protocol()
     _check_input_region(dataset, protocol)
     model = model.to(device).eval()
     n = len(dataset) if max_samples <= 0 else min(max_samples, len(dataset))
-    errs, const, ratios, kept, scenes = [], [], [], [], []
+    errs, const, ratios, const_ratios, kept, scenes = [], [], [], [], [], []
+    lo, hi = protocol.min_depth, protocol.max_depth
     for start in tqdm(range(0, n, batch_size), desc="evaluate", disable=not progress, leave=False):
         samples = [dataset[i] for i in range(start, min(n, start + batch_size))]
         img = torch.stack([s[("color", 0, 0)] for s in samples]).to(device)
@@ -85,15 +91,42 @@ def evaluate_depth_model(model, dataset, protocol: Protocol | None = None, devic
             gt = s.get("depth_gt_full", s["depth_gt"])[0]  # native resolution when the loader keeps it
             p = F.interpolate(p[None], gt.shape, mode="bilinear", align_corners=False)[0, 0]
             crop = protocol.crop_at(*gt.shape)
-            e, r = evaluate_depth(gt, p, protocol.min_depth, protocol.max_depth, crop, protocol.median_scaling)
-            c, _ = evaluate_depth(gt, torch.ones_like(p), protocol.min_depth, protocol.max_depth, crop, True)
-            errs.append(e), const.append(c), ratios.append(r), scenes.append(s.get("scene"))
+            if scale is None:
+                e, r = evaluate_depth(gt, p, lo, hi, crop, protocol.median_scaling)
+            else:
+                e, r = evaluate_depth(gt, p * scale, lo, hi, crop, False)[0], float(scale)
+            c, rc = evaluate_depth(gt, torch.ones_like(p), lo, hi, crop, True)  # rc: the image's GT median
+            if constant is not None:
+                c = evaluate_depth(gt, torch.full_like(p, float(constant)), lo, hi, crop, False)[0]
+            errs.append(e), const.append(c), ratios.append(r), const_ratios.append(rc), scenes.append(s.get("scene"))
             if len(kept) < keep_predictions:
                 kept.append((im.permute(1, 2, 0).numpy(), (p * r).numpy(), gt.numpy()))
     if not errs:
         raise ValueError("the evaluation set has no samples with ground-truth depth")
     return {"model": average_errors(errs), "constant_depth": average_errors(const), "ratios": ratios, "n": len(errs),
-            "predictions": kept, "per_image": errs, "per_image_constant": const, "scenes": scenes}
+            "constant_ratios": const_ratios, "predictions": kept, "per_image": errs, "per_image_constant": const,
+            "scenes": scenes}
+
+
+#: ``--scaling``: per-image median scaling (Sec. 4's protocol), none (the depth as predicted: metric only if the
+#: model is), global (one scale for the whole split: the median of the per-image ratios)
+SCALINGS = ("median", "none", "global")
+
+
+def evaluate_scaled(model, dataset, protocol: Protocol, scaling: str = "median", **kw) -> dict:
+    """:func:`evaluate_depth_model` under ``scaling`` (:data:`SCALINGS`). For "none" and "global" a first pass
+    measures the per-image ratios: the result holds the median-scaled errors too ("model_median"), "scale" (the
+    factor applied: 1 or the median ratio) and a constant reference at the split's median GT depth, unscaled."""
+    if scaling not in SCALINGS:
+        raise ValueError(f"scaling must be one of {', '.join(SCALINGS)}; got {scaling!r}")
+    first = evaluate_depth_model(model, dataset, protocol, **kw)
+    if scaling == "median":
+        return {**first, "scaling": "median", "scale": None}
+    g = 1.0 if scaling == "none" else float(np.median(first["ratios"]))
+    res = evaluate_depth_model(model, dataset, protocol, scale=g, constant=float(np.median(first["constant_ratios"])),
+                               **kw)
+    return {**res, "scaling": scaling, "scale": g, "model_median": first["model"],
+            "constant_median": first["constant_depth"]}
 
 
 def per_scene_errors(res: dict) -> dict:
@@ -211,11 +244,20 @@ def _check_counts(a) -> None:
 def _print_depth(cfg, split: str, res: dict, protocol: Protocol) -> dict:
     """The depth table beside the paper's rows (per scene for 7-Scenes, Table 5); returns metrics.json's content
     (with the protocol: crop and input region at 640x480, None = none / the whole frame)."""
+    scaling = res.get("scaling", "median")
     rows = {cfg.preset: res["model"], "constant_depth": res["constant_depth"]}
+    if scaling != "median":  # the median-scaled figures beside: how much of the error is the scale
+        rows.update({f"{cfg.preset} (median-scaled)": res["model_median"],
+                     "constant_depth (median-scaled)": res["constant_median"]})
     rows.update({f"paper: {name}": vals for name, vals in PAPER_ROWS.get(cfg.data.name, {}).items()})
-    print(format_table(rows, title=f"{cfg.data.name} {split}, {res['n']} images, median-scaled ({protocol.note})"))
-    out = {cfg.preset: res["model"], "constant_depth": res["constant_depth"], "n": res["n"],
+    how = {"median": "median-scaled", "none": "no scaling (as predicted; constant at the split's median GT depth)",
+           "global": f"one global scale x{res.get('scale') or 1:.3f} (constant at the split's median GT depth)"}
+    print(format_table(rows, title=f"{cfg.data.name} {split}, {res['n']} images, {how[scaling]} ({protocol.note})"))
+    out = {cfg.preset: res["model"], "constant_depth": res["constant_depth"], "n": res["n"], "scaling": scaling,
            "protocol": {"note": protocol.note, "crop": protocol.crop, "input_crop": protocol.input_crop}}
+    if scaling != "median":
+        out.update({"scale": res["scale"], f"{cfg.preset} (median-scaled)": res["model_median"],
+                    "constant_depth (median-scaled)": res["constant_median"]})
     if cfg.data.name == "7scenes":
         scenes = seven_scenes_rows(res, cfg.preset)
         print(format_table(scenes, ("abs_rel", "a1"), title="\nTable 5, per scene (paper: after fine-tuning on "
@@ -236,7 +278,7 @@ def _evaluate(a, model, cfg, out: Path) -> int:
         return 0
     protocol = protocol_for(cfg.data.name, a.crop, a.input_crop)
     ds = make_dataset(cfg, a.split, depth=True, protocol=protocol)  # GT depth even on the train split
-    res = evaluate_depth_model(model, ds, protocol, max_samples=a.max_samples, keep_predictions=a.figures)
+    res = evaluate_scaled(model, ds, protocol, a.scaling, max_samples=a.max_samples, keep_predictions=a.figures)
     write_json(_print_depth(cfg, a.split, res, protocol), out / "metrics.json")
     if res["predictions"]:
         save_depth_figures(res["predictions"], out / "figures")
@@ -275,6 +317,9 @@ def main(argv=None) -> int:
     p.add_argument("--input-crop", default=None, choices=("edge", "eval", "none"),
                    help="NYUv2 test input region: edge (the training crop; default with bian), eval (the crop "
                         "itself: P2Net, default with p2net), none (the whole image: SC-Depth)")
+    p.add_argument("--scaling", default="median", choices=SCALINGS,
+                   help="median (per image, the paper's protocol; default), none (the depth as predicted, metres), "
+                        "global (one scale for the split); none and global print the median-scaled rows beside")
     a = p.parse_args(argv)
     _check_counts(a)
     model, cfg = load_model(a.checkpoint)
