@@ -89,12 +89,13 @@ def test_cli_prints_the_report_and_writes_json(tmp_path, capsys):
 def test_the_ablation_table_carries_both_references_and_the_diagnostic_columns():
     from mi_lib.experiments.ablation import format_ablation
     err = {"abs_rel": 0.2, "sq_rel": 0.2, "rmse": 0.7, "a1": 0.7, "a2": 0.9, "a3": 0.97}
-    rows = {"monodepth2": {**err, "input_dependence": 0.002, "rot_err_deg": 1.5, "identity_rot_deg": 1.0},
+    rows = {"monodepth2": {**err, "input_dependence": 0.002, "rot_err_deg": 1.5, "identity_rot_deg": 1.0,
+                           "abs_rel_metric": 0.61},
             "layout_prior": err, "constant_depth": err}
     lines = format_ablation(rows, "budget").splitlines()
-    assert lines[1].endswith("dep.  rot/id")
-    assert lines[2].split()[-2:] == ["0.00", "1.50"]  # worse than predicting no motion
-    assert lines[3].split()[-2:] == ["-", "-"] and lines[3].startswith("layout_prior")
+    assert lines[1].endswith("dep.  rot/id  metric")
+    assert lines[2].split()[-3:] == ["0.00", "1.50", "0.610"]  # worse than predicting no motion; not metric
+    assert lines[3].split()[-3:] == ["-", "-", "-"] and lines[3].startswith("layout_prior")
     assert "rot/id" not in format_ablation({"constant_depth": err}, "budget")  # plain rows: the old columns
 
 

@@ -44,14 +44,16 @@ _PAPER = {1: ("euroc_scale_ablation", "paper (EuRoC V2_01, Table 1)"), 2: ("euro
 def evaluate_rows(models: dict, cfg, eval_samples: int = 64, progress: bool = False) -> dict:
     """{preset: model} -> {preset: mean errors} on the test split, plus the two references a row must beat,
     "layout_prior" (the training split's mean relative depth map, one map for every image) and "constant_depth".
-    Each model's row also holds ``input_dependence`` and, where the split has GT poses, ``rot_err_deg`` and
-    ``identity_rot_deg`` (the GT motion: the error of predicting none), from :func:`mi_lib.evaluate.diagnose.diagnose`."""
+    Each model's row also holds ``input_dependence``, ``abs_rel_metric`` (AbsRel of the depth as predicted, no
+    median scaling) and, where the split has GT poses, ``rot_err_deg`` and ``identity_rot_deg`` (the GT motion: the
+    error of predicting none), from :func:`mi_lib.evaluate.diagnose.diagnose`."""
     proto = protocol_for(cfg.data.name)
     prior = layout_prior(make_dataset(unaugmented(cfg), "train", depth=True), proto.min_depth, proto.max_depth)
     rows, rep = {}, None
     for name, model in models.items():
         rep = diagnose(model, cfg, "test", eval_samples, progress, prior=prior)
-        rows[name] = {**rep["errors"], "input_dependence": rep["input_dependence"]}
+        rows[name] = {**rep["errors"], "input_dependence": rep["input_dependence"],
+                      "abs_rel_metric": rep["abs_rel_metric"]}
         if "pose" in rep:
             rows[name].update(rot_err_deg=rep["pose"]["rot_err_deg"], identity_rot_deg=rep["pose"]["gt_rot_deg"])
     rows["layout_prior"] = rep["errors_layout_prior"]  # the same for every model (they depend only on the GT)
@@ -67,7 +69,7 @@ def format_ablation(rows: dict, budget: str, table: int = 3, data: str = "synthe
     diag = any("input_dependence" in m for m in rows.values())  # rows of evaluate_rows: two diagnostic columns
     lines = [f"{'Table 1 (scale networks): ' if table == 1 else ''}Ablation on {world} ({budget})",
              f"{'Model':<{w}}{'DF':>4}{'RP':>4} {'AbsRel':>8}{'SqRel':>8}{'RMS':>8}{'d1':>8}{'d2':>8}{'d3':>8}"
-             + (f"{'dep.':>7}{'rot/id':>8}" if diag else "")]
+             + (f"{'dep.':>7}{'rot/id':>8}{'metric':>8}" if diag else "")]
     for name, m in rows.items():
         df, k = flags.get(name, (None, None))
         if table == 1 and name in TABLE1_LABELS:
@@ -78,11 +80,13 @@ def format_ablation(rows: dict, budget: str, table: int = 3, data: str = "synthe
         if diag:
             dep = f"{m['input_dependence']:7.2f}" if "input_dependence" in m else f"{'-':>7}"
             rot = f"{m['rot_err_deg'] / m['identity_rot_deg']:8.2f}" if "rot_err_deg" in m else f"{'-':>8}"
-            line += dep + rot
+            metric = f"{m['abs_rel_metric']:8.3f}" if "abs_rel_metric" in m else f"{'-':>8}"
+            line += dep + rot + metric
         lines.append(line)
     if diag:
         lines.append("dep.: input dependence (0: one map for every image, 1: as varied as the GT); rot/id: rotation "
-                     "error over the identity pose's (above 1: worse than predicting no motion)")
+                     "error over the identity pose's (above 1: worse than predicting no motion); metric: AbsRel of the "
+                     "depth as predicted, without median scaling")
     return "\n".join(lines)
 
 
