@@ -55,6 +55,18 @@ def test_median_scaled_matches_each_images_gt_median():
     assert torch.allclose(d[0], torch.full_like(d[0], 2.0)) and torch.allclose(d[1], torch.full_like(d[1], 6.0))
 
 
+def test_metric_errors_without_median_scaling_and_with_one_global_scale():
+    gt = torch.stack([torch.full((4, 5), 2.0), torch.full((4, 5), 6.0)])
+    pred = 2.0 * gt  # twice too far everywhere: median scaling hides it, the metric AbsRel does not
+    rep = D.metric_errors(pred, gt, [0.5, 0.5], 0.1, 20.0)
+    assert rep["abs_rel_metric"] == pytest.approx(1.0) and rep["abs_rel_global"] == pytest.approx(0.0, abs=1e-6)
+    assert rep["scale_ratio_median"] == pytest.approx(0.5)
+    one_map = torch.stack([torch.full((4, 5), 4.0)] * 2)  # one depth for both rooms: one scale cannot fit both
+    rep = D.metric_errors(one_map, gt, [0.5, 1.5], 0.1, 20.0)
+    assert rep["abs_rel_metric"] == pytest.approx((1.0 + 1 / 3) / 2)
+    assert rep["abs_rel_global"] == pytest.approx((abs(4.0 - 2) / 2 + abs(4.0 - 6) / 6) / 2)  # the median scale is 1
+
+
 def test_the_gt_depth_explains_the_frames_better_than_a_constant():
     cfg = resolve("full,tiny", "demo_synthetic", ["data.val_scenes=1", "data.diagnostics.val_frames_per_scene=6"])
     test = make_dataset(cfg, "test")

@@ -195,14 +195,16 @@ def median_scaled(depth: torch.Tensor, gt: torch.Tensor, min_depth: float = 0.1,
     return depth * torch.stack(r).view(-1, 1, 1, 1)
 
 
-def metric_errors(pred: torch.Tensor, gt: torch.Tensor, ratios, min_depth: float, max_depth: float) -> dict:
+def metric_errors(pred: torch.Tensor, gt: torch.Tensor, ratios, min_depth: float, max_depth: float,
+                  crop=None) -> dict:
     """AbsRel without per-image median scaling: preds, gts (N, H, W) metres of one size; ``ratios`` the per-image
-    median ratios median(gt) / median(pred). {"abs_rel_metric": as predicted (scale 1), "abs_rel_global": times
-    one dataset-level scale, the median of the ratios, "scale_ratio_median": that scale (1: metric)}."""
+    median ratios median(gt) / median(pred); ``crop`` (y0, y1, x0, x1) at that size or None. {"abs_rel_metric": as
+    predicted (scale 1), "abs_rel_global": times one dataset-level scale, the median of the ratios,
+    "scale_ratio_median": that scale (1: metric)}."""
     g = float(np.median(np.asarray(ratios, dtype=np.float64)))
     out = {}
     for name, k in (("abs_rel_metric", 1.0), ("abs_rel_global", g)):
-        errs = [evaluate_depth(t, p * k, min_depth, max_depth, None, False)[0]["abs_rel"] for p, t in zip(pred, gt)]
+        errs = [evaluate_depth(t, p * k, min_depth, max_depth, crop, False)[0]["abs_rel"] for p, t in zip(pred, gt)]
         out[name] = float(np.mean(errs))
     out["scale_ratio_median"] = g
     return out
@@ -258,7 +260,7 @@ def diagnose(model, cfg, split: str = "test", max_samples: int = 0, progress: bo
         loss = {k: float(np.average(v, weights=w)) for k, v in c["loss"].items()}  # per image
         rep.update({f"{k}_loss_over_gt": loss[k] / loss["gt"] for k in ("model", "layout_prior", "constant")})
     rep["abs_rel_over_layout_prior"] = rep["abs_rel"] / rep["abs_rel_layout_prior"]
-    rep.update(metric_errors(pred, gt, res["ratios"], proto.min_depth, proto.max_depth))
+    rep.update(metric_errors(pred, gt, res["ratios"], proto.min_depth, proto.max_depth, proto.crop_at(*gt.shape[-2:])))
     if c["T"]:
         rep["pose"] = pose_errors(torch.cat(c["T"]), torch.cat(c["T_gt"]))
         rep["pose_initial"] = pose_errors(torch.cat(c["T_init"]), torch.cat(c["T_gt"]))
