@@ -46,8 +46,7 @@ from mi_lib.train.fit import fit
 
 __all__ = ["STAGE_SWITCHES", "stage_config", "scale_model", "train_scale", "main"]
 
-#: the stage's model switches (module docstring; the flat spellings of :data:`mi_lib.config.schema.LEGACY_KEYS`); the saved
-#: model keeps all but ``oracle_pose``
+#: the stage's model switches (module docstring); the saved model keeps all but ``oracle_pose``
 STAGE_SWITCHES = {"model.diagnostics.oracle_pose": True, "model.recipe.rel_normalize": True, "model.scale_head": "log",
                   "model.recipe.scale_fc_act": "leaky", "model.scale_dropout": 0.0}
 
