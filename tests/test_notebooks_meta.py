@@ -16,7 +16,8 @@ IMPORT_NAMES = {"torch": "torch", "torchvision": "torchvision", "numpy": "numpy"
                 "ipywidgets": "ipywidgets", "opencv-python-headless": "cv2", "tqdm": "tqdm", "pyyaml": "yaml",
                 "h5py": "h5py", "plyfile": "plyfile", "scipy": "scipy", "pillow": "PIL", "jupyterlab": "jupyterlab",
                 "ipykernel": "ipykernel", "nbformat": "nbformat", "evo": "evo", "pytest": "pytest", "nbval": "nbval",
-                "nbconvert": "nbconvert", "playwright": "playwright", "pytest-xdist": "xdist"}
+                "nbconvert": "nbconvert", "playwright": "playwright", "pytest-xdist": "xdist", "onnx": "onnx",
+                "onnxruntime": "onnxruntime"}
 
 
 def _declared():
