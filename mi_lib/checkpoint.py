@@ -240,7 +240,8 @@ def load_pretrained(name: str = "full", map_location="cpu"):
 def export_checkpoint(src, dst_dir, command: str = "") -> Path:
     """Training checkpoint ``src`` -> a small shipped model ``dst_dir/model.pt`` (float16 weights, loaded back into
     float32 parameters; config; step; no optimiser state), with the run's ``log.csv`` and ``config.yaml`` (and the
-    pose stage's log as ``log_stage1.csv``) copied beside it and the command recorded."""
+    pose stage's log as ``log_stage1.csv``, and ``provenance.json``: the commit of the code that trained it) copied
+    beside it and the command recorded."""
     import shutil
     check_not_shipped(dst_dir, "export folder")
     ckpt = load_checkpoint(src)
@@ -250,7 +251,8 @@ def export_checkpoint(src, dst_dir, command: str = "") -> Path:
     atomic_save({"model": weights, "config": ckpt["config"], "epoch": ckpt["epoch"], "step": ckpt["step"],
                  "format": ckpt.get("format", FORMAT)}, dst / "model.pt")
     run = Path(src).parent
-    for name, to in (("log.csv", "log.csv"), ("config.yaml", "config.yaml"), ("stage1/log.csv", "log_stage1.csv")):
+    for name, to in (("log.csv", "log.csv"), ("config.yaml", "config.yaml"), ("stage1/log.csv", "log_stage1.csv"),
+                     ("provenance.json", "provenance.json")):
         if (run / name).is_file():  # stage1/: the pose stage of the two-stage recipe (train.recipe.pose_stage_steps)
             shutil.copyfile(run / name, dst / to)
     if command:

@@ -1,12 +1,16 @@
 """Trainer: schedule, exact resume, clean stops, non-finite detection, CLI errors, two-process gloo DDP."""
+import json
 import os
 import socket
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 import torch
 import yaml
+
+import mi_lib
 
 from mi_lib.checkpoint import load_checkpoint, load_model
 from mi_lib.config.loading import resolve
@@ -44,6 +48,10 @@ def test_resume_is_exact(tmp_path):
     ckpt = load_checkpoint(tmp_path / "b" / "last.pt")  # weights_only=True load
     assert ckpt["step"] == 4 and ckpt["config"]["train"]["max_steps"] == 4
     assert (tmp_path / "b" / "config.yaml").is_file()
+    starts = json.loads((tmp_path / "b" / "provenance.json").read_text())  # one entry per start: the run, its resume
+    assert [s["from_step"] for s in starts] == [0, 2]
+    assert all(s["code"] == str(Path(mi_lib.__file__).resolve().parent) for s in starts)
+    assert all(s["commit"] is None or len(s["commit"]) == 40 for s in starts)
     model, cfg = load_model(tmp_path / "b" / "last.pt")
     assert cfg.model.width == 8 and not model.training
 

@@ -15,7 +15,7 @@ from mi_lib.checkpoint import build_model, load_checkpoint, load_pose_state, loa
 from mi_lib.config.schema import Config
 from mi_lib.data.loader import EpochSampler, make_dataset
 from mi_lib.train.device import amp_scaler, run_device
-from mi_lib.train.run_files import check_resume_config, write_config
+from mi_lib.train.run_files import check_resume_config, write_config, write_provenance
 from mi_lib.train.schedule import StepSchedule
 from mi_lib.train.log import MetricsLog
 
@@ -120,6 +120,7 @@ def setup(cfg: Config, resume: bool) -> Run:
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
         write_config(out, cfg)
+        write_provenance(out, step)
     log = MetricsLog(out / "log.csv", upto_step=step) if rank == 0 else None  # a fresh run: a new log
     return Run(cfg=cfg, device=device, half=half, world=world, is_main=rank == 0, out=out, train_set=train_set,
                 val_set=val_set, sampler=sampler, steps_per_epoch=spe, total=total, model=model, ddp=ddp,

@@ -4,7 +4,10 @@ keeps the settings it was trained with. Used by :func:`mi_lib.train.loop.train`.
 """
 from __future__ import annotations
 
+import datetime
+import json
 import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -14,7 +17,7 @@ from mi_lib.checkpoint import NonFiniteWeights, nonfinite_keys, remove_stale_tem
 from mi_lib.config.schema import Config
 from mi_lib.config.loading import config_from_dict, config_to_dict, migrate_saved_config
 
-__all__ = ["RESUMABLE_KEYS", "check_resume_config", "write_config", "clean_temp_files", "last_good_text",
+__all__ = ["RESUMABLE_KEYS", "check_resume_config", "write_config", "code_commit", "write_provenance", "clean_temp_files", "last_good_text",
            "save_good", "check_weights"]
 
 # Settings a resume may change: budgets, logging cadence and where/how it runs, not what is trained.
@@ -51,6 +54,36 @@ def write_config(out: Path, cfg: Config) -> None:
     tmp = out / ".config.yaml.tmp"
     tmp.write_text(yaml.safe_dump(config_to_dict(cfg), sort_keys=False))
     os.replace(tmp, out / "config.yaml")
+
+
+def code_commit(path: Path | None = None) -> dict:
+    """The git state of the checkout that holds the running ``mi_lib`` (or ``path``): ``{"commit": 40-hex or None,
+    "dirty": bool or None, "code": the package folder}``; None fields outside a git checkout or without git."""
+    code = Path(path) if path is not None else Path(__file__).resolve().parents[1]
+    state = {"commit": None, "dirty": None, "code": str(code)}
+    try:
+        head = subprocess.run(["git", "-C", str(code), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
+        if head.returncode == 0:
+            status = subprocess.run(["git", "-C", str(code), "status", "--porcelain", "--", "."], capture_output=True,
+                                    text=True, timeout=10)
+            state.update(commit=head.stdout.strip(), dirty=bool(status.stdout.strip()))
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return state
+
+
+def write_provenance(out: Path, step: int, argv: list[str] | None = None) -> None:
+    """Append this start of the run to ``out/provenance.json`` (atomically): the command line, the step it starts
+    from, the commit of the code that runs it (issue 34: long runs train from a fixed worktree, and each checkpoint
+    folder says which code made it) and the time."""
+    path = out / "provenance.json"
+    starts = json.loads(path.read_text()) if path.is_file() else []
+    starts.append({"argv": list(sys.argv if argv is None else argv), "from_step": int(step),
+                   "started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+                   **code_commit()})
+    tmp = out / ".provenance.json.tmp"
+    tmp.write_text(json.dumps(starts, indent=1) + "\n")
+    os.replace(tmp, path)
 
 
 def clean_temp_files(out_dir) -> None:
