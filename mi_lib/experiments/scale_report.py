@@ -1,8 +1,9 @@
 """Does the scale network learn the room? Diagnostics of depth factorization (MonoIndoor Sec. 3.2, Eq. 9-11).
 
-Depth factorization predicts depth = S x relative depth with a per-image global scale S (metres). Per-image median
-scaling, the evaluation protocol of Sec. 4, divides every prediction by its own median ratio and so erases exactly
-what S supplies; these functions measure it instead:
+Depth factorization predicts depth = S x relative depth with a per-image global scale S (metres). The paper's
+rationale is the decoder's plasticity: with S carrying each room's range, the relative-depth decoder need not spend
+its sigmoid on rooms whose depth ranges differ by 10x; its gain is measured median scaled (Sec. 4). Per-image median
+scaling does not show whether S itself got each room's size right; these functions measure that directly:
 
 * :func:`scale_vs_room` - per test image: S, the GT median depth and the median-scaling ratio; the Spearman
   correlation of S with the GT median, the span max(S) / min(S), the **scale consistency** (std of the log
