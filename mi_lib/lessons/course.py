@@ -1,32 +1,37 @@
-"""The course's two editions: the stored notebooks are the instructor's (solutions in), ``make student`` writes the
-student's (solutions out, outputs cleared).
+"""The course's editions: the stored notebooks are the instructor's (solutions, hidden tests and rubrics in),
+``make student`` writes the student's, ``course grade`` grades what a student hands back.
 
-Exercises use nbgrader's format, so an instructor can also feed the stored notebooks to ``nbgrader
-generate_assignment``:
+Exercises follow the contract of docs/teaching.md in nbgrader's format (an instructor can also feed the stored
+notebooks to ``nbgrader generate_assignment``):
 
-* a **solution cell** has cell metadata ``{"nbgrader": {"solution": true, "grade": false, "grade_id": ID, ...}}``
-  and marks the answer between ``### BEGIN SOLUTION`` and ``### END SOLUTION`` lines (code) or ``=== BEGIN
-  SOLUTION ===`` / ``=== END SOLUTION ===`` (markdown);
-* a **graded check cell** has ``{"nbgrader": {"grade": true, "solution": false, "points": P, "grade_id": ID + "-check",
-  "locked": true}}`` and asserts on the answer.
+* a **solution cell** (code) ``{"nbgrader": {"solution": true, "grade": false, "grade_id": "exN-k"}}`` binds the
+  answer to ``None`` above a ``### BEGIN SOLUTION`` / ``### END SOLUTION`` region, and carries a plausible wrong
+  answer in ``{"mi_lib": {"wrong": SOURCE}}`` (the wrong edition: every check must reject it);
+* a **graded check cell** ``{"nbgrader": {"grade": true, "solution": false, "points": P, "grade_id": "exN-k-check"}}``
+  checks type and shape visibly (and says "not answered yet" on ``None``) and asserts the answer between
+  ``### BEGIN HIDDEN TESTS`` / ``### END HIDDEN TESTS``;
+* a **free-response cell** (markdown) ``{"nbgrader": {"solution": true, "grade": true, "points": P}}`` holds the
+  model answer and its rubric between ``=== BEGIN SOLUTION ===`` / ``=== END SOLUTION ===``.
 
-nbgrader itself is not a dependency: it pins its own Jupyter server and keeps a database, neither of which the
-course needs. :func:`student_notebook` is the few lines of its ``ClearSolutions`` + ``ClearOutput`` steps the course
-uses: each marked region becomes ``# YOUR CODE HERE`` / ``raise NotImplementedError()`` (``YOUR ANSWER HERE`` in
-markdown), indented as the region was, and every output is cleared.
+nbgrader itself is not a dependency (it pins its own Jupyter stack and keeps a database; docs/teaching.md says how
+to use it instead). This module is the few lines of its steps the course needs:
 
-* :func:`student_source`, :func:`student_notebook` - the transformation.
-* :func:`exercises` - the exercise table of a notebook (the README's table; ``python -m mi_lib.lessons.course list``).
-* :func:`write_student_edition` - ``make student``: every notebook into a folder outside git, written atomically.
-* :func:`graded_results` - run a notebook with errors allowed and say which graded cells failed (``make test-all``
-  runs the student edition through it: every check fails there).
-* :func:`check_failure_reasons` - the same promise without running anything (``make test``): why each graded check
-  must fail in the student edition, read off the cells' syntax (a name only the solution binds, read unconditionally).
+* :func:`student_notebook` - the student edition (``ClearSolutions`` + ``ClearHiddenTests`` + ``ClearOutput``, and
+  every solution-bearing metadata dropped); :func:`write_student_edition` - ``make student``, atomically;
+  ``keep_outputs=True`` - the course site's edition (mi_lib.lessons.site).
+* :func:`wrong_notebook` - the wrong edition (solutions replaced by ``mi_lib.wrong``, hidden tests kept).
+* :func:`exercises` - the exercise table (``python -m mi_lib.lessons.course list``).
+* :func:`contract_problems` - the contract, checked without running anything (``course check``);
+  :func:`leaks` - where the student edition would show a literal of a solution or hidden test.
+* :func:`grade` - ``course grade STUDENT.ipynb --source notebooks``: the instructor's check cells restored by
+  grade_id (as ``nbgrader autograde`` restores locked cells), executed, points per exercise.
+* :func:`execute`, :func:`graded_results` - a notebook run from a clean kernel (the course_rerun tests).
 * :func:`cell_slice` - the earlier cells a cell needs (the ones binding the names it reads, transitively), so a test
   can run one widget cell and its set-up instead of the whole notebook (the browser test).
 * :func:`lighten_notebook`, :func:`lighten_png` - the notebooks as stored in git (``make notebooks`` runs
   ``python -m mi_lib.lessons.course lighten notebooks`` after executing them): no widget state, PNGs re-encoded
   within a bound a reader cannot see; text outputs, sources and cell ids untouched.
+* ``course badges notebooks`` - the Binder/Colab badges and install cell (mi_lib.lessons.badges).
 """
 from __future__ import annotations
 
@@ -38,7 +43,10 @@ import copy
 import hashlib
 import io
 import json
+import re
 import sys
+import textwrap
+import tokenize
 from pathlib import Path
 
 import numpy as np
@@ -46,15 +54,22 @@ from PIL import Image  # Pillow: matplotlib's own dependency
 
 from mi_lib.cli import user_errors
 from mi_lib.data.io import write_text
+from mi_lib.lessons.badges import INSTALL_ID, badge_folder
 
-__all__ = ["BEGIN", "END", "student_source", "student_notebook", "exercises", "write_student_edition",
-           "graded_results", "check_failure_reasons", "cell_slice", "cell_seconds", "lighten_png", "lighten_notebook",
+__all__ = ["BEGIN", "END", "student_source", "student_notebook", "wrong_notebook", "exercises",
+           "write_student_edition", "contract_problems", "leaks", "execute", "graded_results", "restore_checks",
+           "grade", "grade_table", "cell_slice", "cell_seconds", "lighten_png", "lighten_notebook",
            "notebook_weight", "lighten_folder", "weight_table", "main"]
 
 BEGIN, END = "### BEGIN SOLUTION", "### END SOLUTION"
 MD_BEGIN, MD_END = "=== BEGIN SOLUTION ===", "=== END SOLUTION ==="
+HIDDEN_BEGIN, HIDDEN_END = "### BEGIN HIDDEN TESTS", "### END HIDDEN TESTS"
 CODE_STUB = ("# YOUR CODE HERE", "raise NotImplementedError()")
 MD_STUB = ("YOUR ANSWER HERE",)
+#: cell / notebook metadata the student edition keeps (everything else may carry a solution: mi_lib.wrong, the
+#: execution record, the widget state, an editor's own keys)
+CELL_META_KEPT = ("nbgrader", "tags", "editable", "deletable", "slideshow", "jupyter", "collapsed", "scrolled")
+NB_META_KEPT = ("kernelspec", "language_info")
 
 
 def _src(cell) -> str:
@@ -66,57 +81,142 @@ def _meta(cell) -> dict:
     return cell.get("metadata", {}).get("nbgrader", {})
 
 
-def student_source(source: str, markdown: bool = False) -> str:
-    """``source`` with every marked solution region replaced by the stub, indented like its ``BEGIN`` line.
+def _regions(source: str, begin: str, end: str) -> list[tuple[int, int, str]]:
+    """The marked regions of ``source``: (line of ``begin``, line of ``end``, indent of the ``begin`` line).
 
-    Raises ValueError for an unclosed or nested region, or an ``END`` without ``BEGIN``."""
-    begin, end, stub = (MD_BEGIN, MD_END, MD_STUB) if markdown else (BEGIN, END, CODE_STUB)
-    out, inside = [], False
-    for line in source.splitlines():
+    Raises ValueError for an unclosed or nested region, or an ``end`` without ``begin``."""
+    out, start = [], None
+    for i, line in enumerate(source.splitlines()):
         key = line.strip()
         if key == begin:
-            if inside:
+            if start is not None:
                 raise ValueError(f"nested {begin!r}")
-            inside, indent = True, line[: len(line) - len(line.lstrip())]
-            out.extend(indent + s for s in stub)
+            start = (i, line[: len(line) - len(line.lstrip())])
         elif key == end:
-            if not inside:
+            if start is None:
                 raise ValueError(f"{end!r} without {begin!r}")
-            inside = False
-        elif not inside:
-            out.append(line)
-    if inside:
+            out.append((start[0], i, start[1]))
+            start = None
+    if start is not None:
         raise ValueError(f"unclosed {begin!r}")
-    return "\n".join(out)
+    return out
 
 
-def student_notebook(nb: dict) -> dict:
-    """A copy of notebook ``nb`` (nbformat 4 dict) with solutions stubbed (solution cells only), outputs and
-    execution records cleared, and the stored widget state dropped (it holds the instructor's rendered outputs)."""
-    nb = copy.deepcopy(nb)
-    nb.get("metadata", {}).pop("widgets", None)
+def _replace_regions(source: str, begin: str, end: str, fill) -> str:
+    """``source`` with region k (markers included) replaced by the lines ``fill(k, indent, body_lines)``."""
+    lines, out, last = source.splitlines(), [], 0
+    for k, (i, j, indent) in enumerate(_regions(source, begin, end)):
+        out += lines[last:i] + list(fill(k, indent, lines[i + 1:j]))
+        last = j + 1
+    return "\n".join(out + lines[last:])
+
+
+def region_text(source: str, markdown: bool = False) -> list[str]:
+    """The text inside each marked solution region of ``source`` (markers excluded)."""
+    begin, end = (MD_BEGIN, MD_END) if markdown else (BEGIN, END)
+    lines = source.splitlines()
+    return ["\n".join(lines[i + 1:j]) for i, j, _ in _regions(source, begin, end)]
+
+
+def hidden_text(source: str) -> list[str]:
+    """The text inside each hidden-test block of ``source`` (markers excluded)."""
+    lines = source.splitlines()
+    return ["\n".join(lines[i + 1:j]) for i, j, _ in _regions(source, HIDDEN_BEGIN, HIDDEN_END)]
+
+
+def student_source(source: str, markdown: bool = False) -> str:
+    """``source`` with every marked solution region replaced by the stub (nbgrader's ClearSolutions): a top-level
+    code region by ``# YOUR CODE HERE`` (the answer is bound to ``None`` above it), an indented one (inside a
+    ``def``) by ``# YOUR CODE HERE`` + ``raise NotImplementedError()`` at its indent, a markdown region by ``YOUR
+    ANSWER HERE`` (nothing when the cell already shows that line). ValueError for broken markers."""
+    if markdown:
+        shown = any(line.strip() == MD_STUB[0] for line in student_lines(source))
+        return _replace_regions(source, MD_BEGIN, MD_END, lambda k, ind, body: [] if shown else MD_STUB)
+    return _replace_regions(source, BEGIN, END, lambda k, ind, body: [ind + s for s in CODE_STUB[:2 if ind else 1]])
+
+
+def student_lines(source: str) -> list[str]:
+    """The lines of markdown ``source`` outside its solution regions."""
+    return _replace_regions(source, MD_BEGIN, MD_END, lambda k, ind, body: []).splitlines()
+
+
+def strip_hidden(source: str) -> str:
+    """``source`` without its hidden-test blocks, markers included (nbgrader's ClearHiddenTests)."""
+    return _replace_regions(source, HIDDEN_BEGIN, HIDDEN_END, lambda k, ind, body: [])
+
+
+def wrong_source(source: str, wrong) -> str:
+    """``source`` with its solution regions replaced by the wrong answer ``wrong`` (metadata ``mi_lib.wrong``):
+    a string replaces the first region (the others keep their solution), a list gives one source per region;
+    each is indented like its region."""
+    wrongs = [wrong] if isinstance(wrong, str) else list(wrong)
+
+    def fill(k, indent, body):
+        return [indent + line if line else line for line in wrongs[k].splitlines()] if k < len(wrongs) else body
+    return _replace_regions(source, BEGIN, END, fill)
+
+
+def _clean_metadata(nb: dict, cell_keep=CELL_META_KEPT) -> None:
+    nb["metadata"] = {k: v for k, v in nb.get("metadata", {}).items() if k in NB_META_KEPT}
     for cell in nb["cells"]:
-        if _meta(cell).get("solution"):
-            cell["source"] = student_source(_src(cell), markdown=cell["cell_type"] == "markdown")
-        if cell["cell_type"] == "code":
+        cell["metadata"] = {k: v for k, v in cell.get("metadata", {}).items() if k in cell_keep}
+
+
+def student_notebook(nb: dict, keep_outputs: bool = False) -> dict:
+    """The student edition of notebook ``nb`` (nbformat 4 dict; a copy): solution regions stubbed, hidden-test
+    blocks removed, every output and execution record cleared, metadata kept only where it carries no solution
+    (``CELL_META_KEPT``, ``NB_META_KEPT``: no ``mi_lib.wrong``, no widget state).
+
+    ``keep_outputs=True`` (the course site) keeps the stored outputs of the lesson's own cells, the ones outside
+    every exercise (no nbgrader metadata); solution and check cells still lose theirs."""
+    nb = copy.deepcopy(nb)
+    _clean_metadata(nb)
+    for cell in nb["cells"]:
+        m, markdown = _meta(cell), cell["cell_type"] == "markdown"
+        if m.get("solution"):
+            cell["source"] = student_source(_src(cell), markdown=markdown)
+        if not markdown and HIDDEN_BEGIN in _src(cell):
+            cell["source"] = strip_hidden(_src(cell))
+        if cell["cell_type"] == "code" and not (keep_outputs and not m):
             cell["outputs"], cell["execution_count"] = [], None
-            cell.get("metadata", {}).pop("execution", None)
     return nb
 
 
+def wrong_notebook(nb: dict) -> dict:
+    """The "wrong edition" of ``nb`` (a copy): every solution region replaced by its cell's ``mi_lib.wrong``
+    answer (:func:`wrong_source`), hidden tests kept, outputs cleared. Every graded check must fail in it."""
+    nb = copy.deepcopy(nb)
+    for cell in nb["cells"]:
+        wrong = cell.get("metadata", {}).get("mi_lib", {}).get("wrong")
+        if cell["cell_type"] == "code" and _meta(cell).get("solution") and wrong:
+            cell["source"] = wrong_source(_src(cell), wrong)
+        if cell["cell_type"] == "code":
+            cell["outputs"], cell["execution_count"] = [], None
+    return nb
+
+
+def _title(cells, i: int) -> str:
+    """The first line of the last non-empty markdown cell before cell ``i`` (the exercise's instructions)."""
+    return next((_src(cells[j]).strip().splitlines()[0].lstrip("# ") for j in range(i - 1, -1, -1)
+                 if cells[j]["cell_type"] == "markdown" and _src(cells[j]).strip()), "")
+
+
 def exercises(nb: dict) -> list[dict]:
-    """The exercises of ``nb``: [{"id", "solution" (cell index), "check" (cell index or None), "points",
-    "title" (first line of the markdown cell before the solution)}], in notebook order."""
+    """The exercises of ``nb`` in notebook order: [{"id", "kind" ("auto": a code solution cell graded by a check
+    cell; "free-response": a markdown answer cell graded by hand, its own check), "solution" (cell index), "check"
+    (cell index or None), "points", "title" (first line of the markdown cell before the solution)}]."""
     cells, found = nb["cells"], {}
     for i, c in enumerate(cells):
         m = _meta(c)
-        if m.get("solution"):
-            title = next((_src(cells[j]).strip().splitlines()[0].lstrip("# ") for j in range(i - 1, -1, -1)
-                          if cells[j]["cell_type"] == "markdown" and _src(cells[j]).strip()), "")
-            found[m["grade_id"]] = {"id": m["grade_id"], "solution": i, "check": None, "points": 0, "title": title}
+        if m.get("solution") and m.get("grade") and c["cell_type"] == "markdown":
+            found[m["grade_id"]] = {"id": m["grade_id"], "kind": "free-response", "solution": i, "check": i,
+                                    "points": m.get("points", 0), "title": _title(cells, i)}
+        elif m.get("solution"):
+            found[m["grade_id"]] = {"id": m["grade_id"], "kind": "auto", "solution": i, "check": None, "points": 0,
+                                    "title": _title(cells, i)}
         elif m.get("grade"):
             ex = found.get(m["grade_id"].removesuffix("-check"))
-            if ex is not None:
+            if ex is not None and ex["kind"] == "auto":
                 ex["check"], ex["points"] = i, m.get("points", 0)
     return list(found.values())
 
@@ -162,21 +262,89 @@ def write_student_edition(src: Path, out: Path) -> list[Path]:
     return [out / name for name in texts]
 
 
-def graded_results(path: Path, timeout: int = 600, cwd: Path | None = None) -> dict[str, bool]:
-    """Execute notebook ``path`` from a clean kernel with errors allowed; {grade_id of each graded cell: passed}.
+def execute(nb: dict, cwd: Path, timeout: int = 600, allow_errors: bool = True, graded_prefix: bool = True) -> dict:
+    """Notebook ``nb`` (a dict) executed from a clean kernel in folder ``cwd`` (a copy, returned with its outputs).
 
-    Only the cells up to the last graded one run: nothing after it can change a grade (the heavy figures and live
-    runs at the end of some notebooks are skipped, which makes the student-edition test of `make test` faster).
-    """
-    import nbformat
+    ``graded_prefix``: only the cells up to the last graded one run (nothing after it can change a grade: the heavy
+    figures and live runs at the end of some notebooks are skipped). ``allow_errors=False``: the first error raises
+    nbclient's CellExecutionError."""
+    import nbformat  # the Jupyter stack: a test / CLI dependency, not the library's
     from nbclient import NotebookClient
-    nb = nbformat.read(str(path), as_version=4)
-    graded = [i for i, c in enumerate(nb.cells) if c.cell_type == "code" and _meta(c).get("grade")]
-    nb.cells = nb.cells[:graded[-1] + 1] if graded else []
-    NotebookClient(nb, timeout=timeout, allow_errors=True, kernel_name="python3",
-                   resources={"metadata": {"path": str(cwd or Path(path).parent)}}).execute()
-    return {_meta(c)["grade_id"]: not any(o.get("output_type") == "error" for o in c.get("outputs", []))
-            for c in nb.cells if c.cell_type == "code" and _meta(c).get("grade")}
+    node = nbformat.from_dict(copy.deepcopy(nb))
+    graded = [i for i, c in enumerate(node.cells) if _meta(c).get("grade") and c.cell_type == "code"]
+    if graded_prefix:
+        node.cells = node.cells[:graded[-1] + 1] if graded else []
+    NotebookClient(node, timeout=timeout, allow_errors=allow_errors, kernel_name="python3",
+                   resources={"metadata": {"path": str(cwd)}}).execute()
+    return json.loads(nbformat.writes(node))
+
+
+def _failed(cell: dict) -> bool:
+    return any(o.get("output_type") == "error" for o in cell.get("outputs", []))
+
+
+def graded_results(path: Path, timeout: int = 600, cwd: Path | None = None) -> dict[str, bool]:
+    """Execute notebook ``path`` (its graded prefix, errors allowed); {grade_id of each graded code cell: passed}."""
+    ran = execute(json.loads(Path(path).read_text()), Path(cwd or Path(path).parent), timeout)
+    return {_meta(c)["grade_id"]: not _failed(c) for c in ran["cells"] if c["cell_type"] == "code" and
+            _meta(c).get("grade")}
+
+
+def restore_checks(student: dict, instructor: dict) -> tuple[dict, list[str]]:
+    """(a copy of ``student`` whose graded check cells are the instructor's, by grade_id - source with the hidden
+    tests and metadata, as ``nbgrader autograde`` restores locked cells -, the ids of checks the student deleted:
+    those are put back after the solution cell of the same exercise when it is there)."""
+    out = copy.deepcopy(student)
+    checks = {_meta(c)["grade_id"]: c for c in instructor["cells"] if c["cell_type"] == "code" and
+              _meta(c).get("grade") and not _meta(c).get("solution")}
+    seen = set()
+    for i, c in enumerate(out["cells"]):
+        gid = _meta(c).get("grade_id")
+        if gid in checks:
+            out["cells"][i] = {**copy.deepcopy(checks[gid]), "outputs": [], "execution_count": None}
+            seen.add(gid)
+    missing = [g for g in checks if g not in seen]
+    for gid in missing:
+        at = next((i for i, c in enumerate(out["cells"]) if _meta(c).get("grade_id") == gid.removesuffix("-check")),
+                  None)
+        if at is not None:
+            out["cells"].insert(at + 1, {**copy.deepcopy(checks[gid]), "outputs": [], "execution_count": None})
+    return out, missing
+
+
+def grade(student: dict, instructor: dict, cwd: Path, timeout: int = 600) -> list[dict]:
+    """Grade ``student`` (a notebook a student answered) against ``instructor`` (the course's notebook): restore the
+    instructor's check cells (:func:`restore_checks`), execute the graded prefix with errors allowed, and return one
+    row per exercise of the instructor's: {"id", "kind", "points" (earned; None for a free-response answer, graded by
+    hand), "max", "status" ("passed", "failed", "missing" or "to grade by hand")}."""
+    restored, _ = restore_checks(student, instructor)
+    ran = execute(restored, cwd, timeout)
+    by_id = {_meta(c).get("grade_id"): c for c in ran["cells"] if _meta(c).get("grade_id")}
+    rows = []
+    for ex in exercises(instructor):
+        row = {"id": ex["id"], "kind": ex["kind"], "max": ex["points"]}
+        if ex["kind"] == "free-response":
+            answer = next((_src(c) for c in restored["cells"] if _meta(c).get("grade_id") == ex["id"]), "")
+            answered = answer.strip() not in ("", MD_STUB[0])
+            row.update(points=None, status="to grade by hand" if answered else "missing")
+        else:
+            cell = by_id.get(ex["id"] + "-check")
+            ok = cell is not None and ex["id"] in by_id and not _failed(cell)
+            row.update(points=ex["points"] if ok else 0, status="passed" if ok else
+                       ("missing" if cell is None or ex["id"] not in by_id else "failed"))
+        rows.append(row)
+    return rows
+
+
+def grade_table(name: str, rows: list[dict]) -> str:
+    """:func:`grade`'s rows as text: one line per exercise, then the auto-graded total."""
+    lines = [f"{name}\t{r['id']}\t{r['kind']}\t{'-' if r['points'] is None else r['points']}/{r['max']}\t"
+             f"{r['status']}" for r in rows]
+    auto = [r for r in rows if r["kind"] == "auto"]
+    manual = sum(r["max"] for r in rows if r["kind"] == "free-response")
+    lines.append(f"{name}\ttotal\tauto\t{sum(r['points'] for r in auto)}/{sum(r['max'] for r in auto)}\t"
+                 f"(+ {manual} points graded by hand)")
+    return "\n".join(lines)
 
 
 # --- reading cells without running them: names bound and read (the graded-check proof, the browser test's slice) ---
@@ -212,89 +380,195 @@ def _read(tree: ast.AST) -> set[str]:
     return {n.id for n in ast.walk(tree) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Load)}
 
 
-def _unconditional_reads(stmt: ast.stmt) -> tuple[set[str], set[str]]:
-    """(names read, names called) by ``stmt`` on every path through it: not inside a function, lambda or class
-    body, an ``if``/``while`` branch, a ``try`` that catches, a conditional expression's branches, a boolean
-    operator's later operands or an assert's message. ``for`` bodies and comprehension elements count (the checks
-    loop over cases that exist); so does a ``try`` with only a ``finally`` (it re-raises)."""
-    reads, calls = set(), set()
+# --- what the student edition must not reveal: the literals of the solutions and hidden tests ---------------------
+#
+# The rule (tests/test_course.py's leakage test, contract_problems' visible-check test): every literal of a solution
+# region or hidden-test block of exercise E - its numbers (compared by absolute value), its strings - is a secret,
+# except
+#   * a number with one significant digit (0, 1, 2, 0.5, 0.05, 1e-6, 30, 100: tolerances, round thresholds, counts
+#     a question states) and, in markdown only, an integer below 20 (equation, section and figure numbers);
+#   * a "given": a literal the edition shows anyway before the secret could help - in the code of a lesson cell or of
+#     the solution cell outside its region, or in the markdown up to E's solution cell (the question states it);
+#   * a string listed among alternatives: an element of a tuple/list/set of >= 2 strings in code, or a quoted string
+#     a quoted choice letter in a markdown cell that quotes another one (a choice offered with the others tells nothing).
+# A choice letter (one of a-h) is never a given, and is sought only in its own exercise's check and in markdown (another
+# exercise's check naming "a" tells nothing of this one). A secret is sought in every visible check cell (its code
+# literals, and the numbers and quoted strings of its comments) and in every markdown cell of the edition (numbers
+# as written, strings only when quoted "x" 'x' or `x`: a bare word of prose is no code literal).
 
-    def visit(node):
-        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef, ast.Lambda)):
-            return
-        if isinstance(node, ast.Try):
-            return None if node.handlers else [visit(n) for n in node.body]
-        if isinstance(node, (ast.If, ast.While, ast.IfExp)):
-            return visit(node.test)
-        if isinstance(node, ast.BoolOp):
-            return visit(node.values[0])
-        if isinstance(node, ast.Assert):
-            return visit(node.test)
-        if isinstance(node, ast.Name) and isinstance(node.ctx, ast.Load):
-            reads.add(node.id)
-        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name):
-            calls.add(node.func.id)
-        for child in ast.iter_child_nodes(node):
-            visit(child)
-
-    visit(stmt)
-    return reads, calls
+NUMBER = re.compile(r"(?<![\w.])\d+(?:\.\d+)?(?:[eE][-+]?\d+)?(?![\w.]*\w)")
+CHOICE = re.compile(r"[a-h]")  # a choice letter: never a given (a colour "b" in a plot call tells nothing of it)
+QUOTED = re.compile(r"""["'`]([^"'`\n]{1,60})["'`]""")
 
 
-def _stubbed_functions(tree: ast.Module) -> set[str]:
-    """Top-level functions whose body reaches ``raise NotImplementedError()`` before any ``return``: calling one
-    raises (the student edition's stub inside a ``def``)."""
-    out = set()
-    for node in tree.body:
-        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
-            for stmt in node.body:
-                if isinstance(stmt, ast.Return):
-                    break
-                if isinstance(stmt, ast.Raise) and "NotImplementedError" in ast.unparse(stmt):
-                    out.add(node.name)
-                    break
-    return out
+def _num(v) -> float:
+    return float(f"{abs(float(v)):.12g}")
 
 
-def check_failure_reasons(nb: dict) -> dict[str, str | None]:
-    """{grade_id: why the check must fail in the student edition, or None when its syntax does not prove it}.
+def _one_digit(v: float) -> bool:
+    return v == 0 or _num(f"{v:.0e}") == v
 
-    A check fails there when one of its statements reads, on every path (see :func:`_unconditional_reads`), a
-    name that only the solution binds (unbound in the student edition: NameError) or calls a function whose body
-    the edition stubs (NotImplementedError) - unless an earlier cell outside the solution, or the check itself
-    before that statement, binds the name. ``make test-all`` confirms the proof by running the student edition."""
-    student, out = student_notebook(nb), {}
-    code = {i: c for i, c in enumerate(nb["cells"]) if c["cell_type"] == "code"}
-    trees = {i: _python(_src(c)) for i, c in code.items()}
-    student_trees = {i: _python(_src(student["cells"][i])) for i in code}
-    for ex in exercises(nb):
-        s, c = ex["solution"], ex["check"]
-        if c is None or s not in code:
+
+def _code_literals(source: str) -> tuple[set[float], set[str], set[str]]:
+    """(numbers, strings, strings listed among string alternatives) of Python ``source`` (a fragment is
+    dedented; IPython syntax transformed); a fragment that does not parse falls back to its quoted strings and
+    numbers read as text."""
+    try:
+        tree = _python(textwrap.dedent(source))
+    except SyntaxError:
+        return {_num(x) for x in NUMBER.findall(source)}, set(QUOTED.findall(source)), set()
+    nums, strs, listed = set(), set(), set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) and not isinstance(node.value, bool):
+            nums.add(_num(node.value))
+        elif isinstance(node, ast.Constant) and isinstance(node.value, str):
+            strs.add(node.value)
+        if isinstance(node, (ast.Tuple, ast.List, ast.Set)):
+            els = [e.value for e in node.elts if isinstance(e, ast.Constant) and isinstance(e.value, str)]
+            listed |= set(els) if len(els) >= 2 else set()
+    comments = "\n".join(t.string for t in _tokens(source) if t.type == tokenize.COMMENT)
+    return nums | {_num(x) for x in NUMBER.findall(comments)}, strs | set(QUOTED.findall(comments)), listed
+
+
+def _tokens(source: str) -> list:
+    try:
+        return list(tokenize.generate_tokens(io.StringIO(textwrap.dedent(source)).readline))
+    except (tokenize.TokenError, IndentationError, SyntaxError):
+        return []
+
+
+def _md_literals(text: str) -> tuple[set[float], set[str], set[str]]:
+    """(numbers, quoted strings, quoted choice letters listed with another one) of markdown ``text``."""
+    quoted = set(QUOTED.findall(text))
+    letters = {q for q in quoted if CHOICE.fullmatch(q)}
+    return {_num(x) for x in NUMBER.findall(text)}, quoted, letters if len(letters) >= 2 else set()
+
+
+def _secrets(nb: dict, ex: dict) -> tuple[set[float], set[str]]:
+    """The literals of exercise ``ex``'s solution regions and hidden blocks, less its givens (the rule above)."""
+    cells = nb["cells"]
+    sol = _src(cells[ex["solution"]])
+    parts = region_text(sol, markdown=ex["kind"] == "free-response")
+    if ex["kind"] == "auto" and ex["check"] is not None:
+        parts += hidden_text(_src(cells[ex["check"]]))
+    nums, strs = set(), set()
+    for part in parts:
+        n, s_, _ = _md_literals(part) if ex["kind"] == "free-response" else _code_literals(part)
+        nums, strs = nums | n, strs | s_
+    given_n, given_s = set(), set()
+    for i, c in enumerate(cells):
+        graded = _meta(c).get("grade") or _meta(c).get("solution")
+        if c["cell_type"] == "code" and (not graded or i == ex["solution"]):
+            n, s_, _ = _code_literals(student_source(_src(c)) if i == ex["solution"] else _src(c))
+        elif c["cell_type"] == "markdown" and i < ex["solution"]:
+            n, s_, _ = _md_literals(student_source(_src(c), markdown=True))
+        else:
             continue
-        elsewhere = set().union(*(_bound(trees[i]) for i in code if i < c and i != s))
-        after = set().union(*(_bound(trees[i]) for i in code if s < i < c))  # rebinds the stub before the check
-        removed = _bound(trees[s]) - _bound(student_trees[s]) - elsewhere
-        stubbed = _stubbed_functions(student_trees[s]) - after
-        reason, bound_here = None, set()
-        for stmt in trees[c].body:
-            reads, calls = _unconditional_reads(stmt)
-            hit = sorted((reads & removed) - bound_here)
-            called = sorted((calls & stubbed) - bound_here)
-            if hit or called:
-                reason = (f"reads {hit[0]} (bound only by the solution)" if hit else
-                          f"calls {called[0]} (stubbed in the student edition)")
-                break
-            bound_here |= _bound(ast.Module(body=[stmt], type_ignores=[]))
-        out[ex["id"]] = reason
+        given_n, given_s = given_n | n, given_s | s_
+    nums = {v for v in nums - given_n if not _one_digit(v)}
+    return nums, {v for v in strs if v.strip() and (CHOICE.fullmatch(v) or v not in given_s)}
+
+
+def leaks(nb: dict, markdown: bool = True) -> list[str]:
+    """Where the student edition of instructor notebook ``nb`` shows a secret of an exercise (the rule above): one
+    line per (exercise, cell, value). ``markdown=False``: the visible check cells only (the contract check)."""
+    student, out = student_notebook(nb), []
+    targets = []
+    for i, c in enumerate(student["cells"]):
+        m = _meta(nb["cells"][i])
+        if c["cell_type"] == "code" and m.get("grade"):
+            targets.append((i, "check", m["grade_id"], _code_literals(_src(c))))
+        elif c["cell_type"] == "markdown" and markdown:
+            targets.append((i, "markdown", None, _md_literals(_src(c))))
+    for ex in exercises(nb):
+        nums, strs = _secrets(nb, ex)
+        for i, where, gid, (n, s_, listed) in targets:
+            small = {v for v in n if where == "markdown" and v == int(v) and v < 20}
+            other = where == "check" and gid != ex["id"] + "-check"  # choice letters: sought in E's own check only
+            shown = {v for v in (strs & s_) - listed if not (other and CHOICE.fullmatch(v))}
+            hit = sorted(map(str, (nums & n) - small)) + sorted(map(repr, shown))
+            out += [f"{ex['id']}: cell {i} ({where}) shows {h}" for h in hit]
     return out
+
+
+def _answer_names(nb: dict, ex: dict) -> set[str]:
+    """The names exercise ``ex``'s top-level solution regions bind that its check cell reads (its answers)."""
+    cells, sol = nb["cells"], _src(nb["cells"][ex["solution"]])
+    top = [r for r, (_, _, indent) in zip(region_text(sol), _regions(sol, BEGIN, END)) if not indent]
+    bound = set().union(*(_bound(_python(r)) for r in top)) if top else set()
+    return bound & _read(_python(_src(cells[ex["check"]])))
+
+
+def _none_bound_above(source: str, name: str) -> bool:
+    """Whether a top-level line ``name = None`` (or ``a, name = None, None``; a comment may follow) stands above
+    the first top-level solution region of ``source``."""
+    first = next((i for i, _, indent in _regions(source, BEGIN, END) if not indent), 0)
+    for line in source.splitlines()[:first]:
+        m = re.fullmatch(r"([A-Za-z_][\w, ]*?)\s*=\s*([None, ]+?)\s*(#.*)?", line)
+        if m and name in [n.strip() for n in m.group(1).split(",")] and set(m.group(2).replace(",", " ").split()) \
+                == {"None"}:
+            return True
+    return False
+
+
+def _auto_problems(nb: dict, ex: dict) -> list[str]:
+    """Contract problems of auto exercise ``ex`` (see :func:`contract_problems`)."""
+    cells, eid, out = nb["cells"], ex["id"], []
+    sol = cells[ex["solution"]]
+    if ex["check"] is None or ex["check"] < ex["solution"]:
+        return [f"{eid}: no graded check cell ({eid}-check) after the solution"]
+    if not [h for h in hidden_text(_src(cells[ex["check"]])) if h.strip()]:
+        out.append(f"{eid}: the check cell has no (non-empty) {HIDDEN_BEGIN!r} block")
+    wrong = sol.get("metadata", {}).get("mi_lib", {}).get("wrong")
+    if not wrong or not all(isinstance(w, str) and w.strip() for w in ([wrong] if isinstance(wrong, str) else wrong)):
+        out.append(f"{eid}: no wrong answer in the solution cell's metadata (mi_lib.wrong)")
+    if not region_text(_src(sol)):
+        out.append(f"{eid}: the solution cell has no {BEGIN!r} region")
+        return out
+    out += [f"{eid}: the answer {n} is not bound to None above the solution region"
+            for n in sorted(_answer_names(nb, ex)) if not _none_bound_above(_src(sol), n)]
+    return out
+
+
+def contract_problems(nb: dict, number: int | None = None) -> list[str]:
+    """What notebook ``nb`` (number ``number``, e.g. 6 for 06_*.ipynb; read off its first exercise id when None)
+    breaks of the exercise contract (docs/teaching.md), read without running it; [] when nothing:
+
+    * ids ``exN-1``, ``exN-2``, ... in notebook order, 3-5 exercises from notebook 02 on, each with a title line
+      ``### Exercise N.k (P points): ...`` above it and points > 0;
+    * an auto exercise: a graded check cell ``exN-k-check`` after the solution, with a non-empty hidden-test block,
+      a ``mi_lib.wrong`` answer in the solution cell's metadata, every answer the check reads bound to ``None`` above
+      the (top-level) region, and a visible part that shows none of the solution's literals (:func:`leaks`);
+    * a free-response exercise (a markdown solution + grade cell): a solution region holding a rubric; from
+      notebook 04 on at least one."""
+    exs, out = exercises(nb), []
+    if number is None:
+        number = int(re.match(r"ex(\d+)-", exs[0]["id"]).group(1)) if exs else 0
+    if number >= 2 and not 3 <= len(exs) <= 5:
+        out.append(f"{len(exs)} exercises (the contract asks for 3-5)")
+    for k, ex in enumerate(exs, 1):
+        eid = ex["id"]
+        if eid != f"ex{number}-{k}":
+            out.append(f"{eid}: exercise {k} of notebook {number} must be ex{number}-{k}")
+        title = f"Exercise {number}.{k} ({ex['points']} point{'s' if ex['points'] != 1 else ''}):"
+        if not ex["title"].startswith(title) or ex["points"] <= 0:
+            out.append(f"{eid}: the markdown above must open with '### {title} <title>' (points > 0)")
+        if ex["kind"] == "auto":
+            out += _auto_problems(nb, ex)
+        elif not any("rubric" in r.lower() for r in region_text(_src(nb["cells"][ex["solution"]]), markdown=True)):
+            out.append(f"{eid}: the free-response cell has no {MD_BEGIN!r} region holding a rubric")
+    if number >= 4 and not any(ex["kind"] == "free-response" for ex in exs):
+        out.append(f"no free-response exercise (the contract asks for one from notebook 04 on)")
+    return out + leaks(nb, markdown=False)
 
 
 def cell_slice(nb: dict, index: int) -> list[int]:
     """The code cells to run, in order, so that cell ``index`` finds every notebook name it reads: walking back,
     each cell that binds a name still needed (or changes it in place: ``x[k] = ...``, ``x.update(...)`` read ``x``
-    too) joins, and the names it reads become needed. The first code cell (imports, settings) always joins."""
+    too) joins, and the names it reads become needed. The first code cell (imports, settings) always joins;
+    the install cell (mi_lib.lessons.badges) never does."""
     cells = nb["cells"]
-    code = [i for i, c in enumerate(cells[:index]) if c["cell_type"] == "code"]
+    code = [i for i, c in enumerate(cells[:index]) if c["cell_type"] == "code" and c.get("id") != INSTALL_ID]
     needed = _read(_python(_src(cells[index]))) - set(dir(builtins))
     picked = []
     for i in reversed(code):
@@ -493,28 +767,64 @@ def weight_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-@user_errors
-def main(argv=None) -> int:
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m mi_lib.lessons.course", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
-    st = sub.add_parser("student", help="write the student edition (solutions removed, outputs cleared)")
+    st = sub.add_parser("student", help="write the student edition (solutions and hidden tests removed, outputs "
+                                         "cleared)")
     st.add_argument("--src", default="notebooks")
     st.add_argument("--out", default="runs/student")
     ls = sub.add_parser("list", help="print the exercise table of the course")
     ls.add_argument("--src", default="notebooks")
+    ck = sub.add_parser("check", help="print what each notebook breaks of the exercise contract (exit 1 if any)")
+    ck.add_argument("--src", default="notebooks")
+    gr = sub.add_parser("grade", help="grade answered student notebooks against the course's check cells")
+    gr.add_argument("notebooks", nargs="+", help="answered STUDENT.ipynb files (named as the course's)")
+    gr.add_argument("--source", default="notebooks", help="the instructor's notebooks (the course's folder)")
+    gr.add_argument("--timeout", type=int, default=600, help="seconds per cell")
+    bd = sub.add_parser("badges", help="put the Binder/Colab badges and the install cell atop every notebook")
+    bd.add_argument("folder", nargs="?", default="notebooks")
+    bd.add_argument("--pyproject", default="pyproject.toml", help="where [project.urls] Repository is set")
     lt = sub.add_parser("lighten", help="store notebooks light, in place (no widget state, PNGs re-encoded smaller; "
                                          "text outputs, sources and cell ids unchanged); prints the size table")
     lt.add_argument("paths", nargs="+", help="NN_*.ipynb notebooks, or folders holding them")
-    a = ap.parse_args(argv)
+    return ap
+
+
+def _grade_cli(paths: list[str], source: Path, timeout: int) -> None:
+    for p in map(Path, paths):
+        inst = source / p.name
+        if not p.is_file() or not inst.is_file():
+            raise ValueError(f"cannot grade {p}: {'it is missing' if not p.is_file() else f'no {inst} to grade it by'}")
+        rows = grade(json.loads(p.read_text()), json.loads(inst.read_text()), p.resolve().parent, timeout)
+        print(grade_table(p.name, rows))
+
+
+@user_errors
+def main(argv=None) -> int:
+    a = _parser().parse_args(argv)
     if a.cmd == "student":
         paths = write_student_edition(Path(a.src), Path(a.out))
-        print(f"student edition: {len(paths)} notebooks in {a.out} (solutions removed, outputs cleared)")
+        print(f"student edition: {len(paths)} notebooks in {a.out} (solutions and hidden tests removed, outputs "
+              f"cleared)")
     elif a.cmd == "lighten":
         print(weight_table(lighten_folder(a.paths)))
+    elif a.cmd == "grade":
+        _grade_cli(a.notebooks, Path(a.source), a.timeout)
+    elif a.cmd == "badges":
+        changed = badge_folder(Path(a.folder), Path(a.pyproject))
+        print(f"badges and install cell: {len(changed)} notebooks updated in {a.folder}")
+    elif a.cmd == "check":
+        bad = 0
+        for p in sorted(Path(a.src).glob("[0-9][0-9]_*.ipynb")):
+            problems = contract_problems(json.loads(p.read_text()), int(p.name[:2]))
+            bad += len(problems)
+            print("\n".join(f"{p.name}\t{x}" for x in problems) or f"{p.name}\tok")
+        return 1 if bad else 0
     else:
         for p in sorted(Path(a.src).glob("[0-9][0-9]_*.ipynb")):
             for ex in exercises(json.loads(p.read_text())):
-                print(f"{p.name}\t{ex['id']}\t{ex['points']}\t{ex['title']}")
+                print(f"{p.name}\t{ex['id']}\t{ex['kind']}\t{ex['points']}\t{ex['title']}")
     return 0
 
 
