@@ -29,7 +29,7 @@ def tiny_ckpt(tmp_path_factory):
 
 # --- the quick tier: `make unit-fast` = pytest -m "not slow" (make test still runs everything) ---------------------
 #: modules that train, run the CLIs end to end, execute notebooks or drive a browser (each test 2-30 s here)
-_SLOW_MODULES = {"test_browser.py", "test_course.py", "test_train.py", "test_overwrite_guards.py", "test_divergence_and_interrupt_guards.py",
+_SLOW_MODULES = {"test_browser.py", "test_course.py", "test_site.py", "test_train.py", "test_overwrite_guards.py", "test_divergence_and_interrupt_guards.py",
                  "test_recipe.py", "test_real_samples.py", "test_own_room.py", "test_demo_bench.py",
                  "test_scale_stage.py", "test_upper_bound.py", "test_shipped.py", "test_device_paths.py"}
 #: single tests elsewhere measured above 4 s on the 2-core machine (pytest --durations=0, 2026-12-16)

@@ -73,8 +73,9 @@ def add_badges(nb: dict, url: str, notebook: str) -> dict:
     every execution count after it moves up by one (the cell prints nothing where the library is installed)."""
     nb = copy.deepcopy(nb)
     ids = [c.get("id") for c in nb["cells"]]
-    badges = {"cell_type": "markdown", "id": BADGE_ID, "metadata": {}, "source": badge_markdown(url, notebook)}
-    install = {"cell_type": "code", "id": INSTALL_ID, "metadata": {}, "source": install_source(url),
+    badges = {"cell_type": "markdown", "id": BADGE_ID, "metadata": {},
+              "source": badge_markdown(url, notebook).splitlines(True)}  # a list of lines, as nbformat stores it
+    install = {"cell_type": "code", "id": INSTALL_ID, "metadata": {}, "source": install_source(url).splitlines(True),
                "outputs": [], "execution_count": None}
     if INSTALL_ID in ids:
         nb["cells"][ids.index(INSTALL_ID)]["source"] = install["source"]
