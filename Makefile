@@ -4,7 +4,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 NBVAL  := --nbval --nbval-current-env --nbval-sanitize-with notebooks/sanitize.cfg
 
-.PHONY: setup demo test test-all nbval test-newcomer unit unit-fast lab browser bench gpu-check notebooks student lock clean
+.PHONY: setup demo test test-all nbval test-newcomer unit unit-fast lab browser bench gpu-check notebooks student site badges lock clean
 
 ## the versions the tests passed with (make lock writes it); CONSTRAINTS= installs the newest that pyproject allows
 CONSTRAINTS ?= constraints.txt
@@ -36,8 +36,9 @@ test: $(STAMP) browser
 	  -m "not course_rerun" tests
 	$(MAKE) --no-print-directory test-newcomer
 
-## make test, then the course run twice more (what .ci/run runs): every notebook Run-All in Chromium with every
-## widget moved, and the student edition executed to show every graded check fails there
+## make test, then the course run again (what .ci/run runs): every notebook Run-All in Chromium with every widget
+## moved, the student edition executed top to bottom unanswered (no error allowed), and the wrong edition (each
+## solution replaced by its mi_lib.wrong answer) up to its last graded cell: every auto-graded check must fail
 test-all: test
 	OMP_NUM_THREADS=1 $(PY) -m pytest -q -p no:cacheprovider $(XDIST) --dist worksteal --durations=10 \
 	  -m course_rerun tests
@@ -95,9 +96,19 @@ notebooks: $(STAMP)
 	  ../$(PY) -m nbconvert --to notebook --execute --inplace --ExecutePreprocessor.timeout=600 "$$nb" || exit 1; done
 	$(PY) -m mi_lib.lessons.course lighten notebooks
 
-## the student edition: every notebook with its exercise solutions removed and outputs cleared (runs/ is not in git)
+## the student edition: every notebook with its solutions and hidden tests removed, outputs cleared (runs/ is not in
+## git); grade a returned one: $(PY) -m mi_lib.lessons.course grade STUDENT.ipynb --source notebooks
 student: $(STAMP)
 	$(PY) -m mi_lib.lessons.course student --src notebooks --out runs/student
+
+## the course site: README, docs/teaching.md and a page per notebook (the student edition with the lesson's stored
+## outputs, no solution) rendered by Sphinx + myst-nb into runs/site/ (nothing executed); open runs/site/index.html
+site: $(STAMP)
+	$(PY) -m mi_lib.lessons.site --out runs/site
+
+## the Binder/Colab badges and the install cell atop every notebook (idempotent; the URL: pyproject [project.urls])
+badges: $(STAMP)
+	$(PY) -m mi_lib.lessons.course badges notebooks
 
 ## write constraints.txt: every package of .venv at its installed version (run after make test-all passed)
 lock: $(STAMP)

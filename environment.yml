@@ -1,5 +1,6 @@
 # Conda environment for MonoIndoor Lab. The dependencies mirror pyproject.toml, installed at the versions of
-# constraints.txt (the lock file `make lock` writes; tests/test_project.py checks all three agree).
+# constraints.txt (the lock file `make lock` writes; tests/test_project.py checks all three agree). Binder uses
+# binder/ instead (binder/postBuild installs the library).
 name: monoindoor-lab
 channels:
   - conda-forge
@@ -30,5 +31,7 @@ dependencies:
       - pytest-xdist>=3.5
       - onnx>=1.15
       - onnxruntime>=1.17
+      - sphinx>=8.0
+      - myst-nb>=1.1
       - -c constraints.txt
       - -e .[dev]

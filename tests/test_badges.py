@@ -70,7 +70,7 @@ def test_add_badges_is_idempotent_and_shifts_execution_counts():
     assert [c.get("execution_count") for c in once["cells"][1:] if c["cell_type"] == "code"] == [1, 2]
     assert once["cells"][3]["outputs"][0]["execution_count"] == 2
     slug = URL.removeprefix("https://github.com/")
-    badges = once["cells"][0]["source"]
+    badges = "".join(once["cells"][0]["source"])
     assert f"mybinder.org/v2/gh/{slug}/HEAD?labpath=notebooks%2F01_x.ipynb" in badges
     assert f"colab.research.google.com/github/{slug}/blob/main/notebooks/01_x.ipynb" in badges
     assert add_badges(once, URL, "01_x.ipynb") == once
@@ -96,3 +96,16 @@ def test_every_notebook_opens_with_the_badges_and_the_install_cell(path, monkeyp
     source = "".join(nb["cells"][1]["source"])
     calls = _run_install_cell(source, monkeypatch, hide=True)
     assert [c[0][-1] for c in calls] == [f"mi_lib @ git+{URL}"]
+
+
+def test_binder_installs_the_library_at_the_locked_versions():
+    """binder/ (it takes precedence over the root environment.yml on Binder): Python as environment.yml's, and
+    postBuild installs the repository with constraints.txt (repo2docker runs it once the repository is copied)."""
+    import os
+    import yaml
+    env = yaml.safe_load((ROOT / "binder" / "environment.yml").read_text())
+    root_env = yaml.safe_load((ROOT / "environment.yml").read_text())
+    python = [d for d in env["dependencies"] if isinstance(d, str) and d.startswith("python=")]
+    assert python and python == [d for d in root_env["dependencies"] if isinstance(d, str) and d.startswith("python=")]
+    post = ROOT / "binder" / "postBuild"
+    assert os.access(post, os.X_OK) and "-c constraints.txt -e ." in post.read_text()

@@ -17,7 +17,7 @@ IMPORT_NAMES = {"torch": "torch", "torchvision": "torchvision", "numpy": "numpy"
                 "h5py": "h5py", "plyfile": "plyfile", "scipy": "scipy", "pillow": "PIL", "jupyterlab": "jupyterlab",
                 "ipykernel": "ipykernel", "nbformat": "nbformat", "evo": "evo", "pytest": "pytest", "nbval": "nbval",
                 "nbconvert": "nbconvert", "playwright": "playwright", "pytest-xdist": "xdist", "onnx": "onnx",
-                "onnxruntime": "onnxruntime"}
+                "onnxruntime": "onnxruntime", "sphinx": "sphinx", "myst-nb": "myst_nb"}
 
 
 def _declared():

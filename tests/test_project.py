@@ -50,7 +50,7 @@ def test_constraints_pin_every_dependency_within_pyprojects_ranges():
 
 def test_top_level_layout():
     allowed = {"notebooks", "mi_lib", "data_scripts", "tests", "docs", "environment.yml", "README.md", "pyproject.toml",
-               "constraints.txt", "LICENSE", "THIRD_PARTY.md", "Makefile", ".ci", ".git", ".gitignore", ".venv", "runs"}
+               "constraints.txt", "LICENSE", "THIRD_PARTY.md", "Makefile", "binder", ".ci", ".git", ".gitignore", ".venv", "runs"}
     extra = {p.name for p in ROOT.iterdir()} - allowed
     extra = {e for e in extra if not e.startswith(".") and not e.endswith(".egg-info")}
     assert not extra, f"unexpected top-level entries: {sorted(extra)}"
