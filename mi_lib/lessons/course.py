@@ -58,7 +58,7 @@ from mi_lib.lessons.badges import INSTALL_ID, badge_folder
 
 __all__ = ["BEGIN", "END", "student_source", "student_notebook", "wrong_notebook", "exercises",
            "write_student_edition", "contract_problems", "leaks", "execute", "graded_results", "restore_checks",
-           "grade", "grade_table", "cell_slice", "cell_seconds", "lighten_png", "lighten_notebook",
+           "grade", "grade_table", "schedule_row", "cell_slice", "cell_seconds", "lighten_png", "lighten_notebook",
            "notebook_weight", "lighten_folder", "weight_table", "main"]
 
 BEGIN, END = "### BEGIN SOLUTION", "### END SOLUTION"
@@ -270,7 +270,7 @@ def execute(nb: dict, cwd: Path, timeout: int = 600, allow_errors: bool = True, 
     nbclient's CellExecutionError."""
     import nbformat  # the Jupyter stack: a test / CLI dependency, not the library's
     from nbclient import NotebookClient
-    node = nbformat.from_dict(copy.deepcopy(nb))
+    node = nbformat.reads(json.dumps(nb), as_version=4)  # as read from a file: sources as strings
     graded = [i for i, c in enumerate(node.cells) if _meta(c).get("grade") and c.cell_type == "code"]
     if graded_prefix:
         node.cells = node.cells[:graded[-1] + 1] if graded else []
@@ -612,6 +612,23 @@ def cell_seconds(cell: dict) -> float:
     return max(0.0, (t1 - t0).total_seconds())
 
 
+#: the schedule's assumptions (docs/teaching.md): reading speed of technical prose, minutes per exercise by kind
+READ_WPM, AUTO_MIN, FREE_MIN = 120, 8, 10
+
+
+def schedule_row(nb: dict) -> dict:
+    """What notebook ``nb`` asks of a class: {"run_s" (its stored cells' run time, :func:`cell_seconds`), "words"
+    (of its markdown, as the student edition shows it), "auto", "free" (exercises by kind), "points", "minutes"
+    (reading at READ_WPM + the run time + AUTO_MIN / FREE_MIN per exercise, rounded up to 5)}."""
+    words = sum(len(_src(c).split()) for c in student_notebook(nb)["cells"] if c["cell_type"] == "markdown")
+    run_s = sum(cell_seconds(c) for c in nb["cells"] if c["cell_type"] == "code")
+    exs = exercises(nb)
+    auto = sum(e["kind"] == "auto" for e in exs)
+    minutes = words / READ_WPM + run_s / 60 + AUTO_MIN * auto + FREE_MIN * (len(exs) - auto)
+    return {"run_s": round(run_s), "words": words, "auto": auto, "free": len(exs) - auto,
+            "points": sum(e["points"] for e in exs), "minutes": int(5 * -(-minutes // 5))}
+
+
 # --- the notebooks as stored in git: light (no widget state, PNGs re-encoded within a bound a reader cannot see) ---
 
 WIDGET_VIEW = "application/vnd.jupyter.widget-view+json"
@@ -785,6 +802,8 @@ def _parser() -> argparse.ArgumentParser:
     bd = sub.add_parser("badges", help="put the Binder/Colab badges and the install cell atop every notebook")
     bd.add_argument("folder", nargs="?", default="notebooks")
     bd.add_argument("--pyproject", default="pyproject.toml", help="where [project.urls] Repository is set")
+    sc = sub.add_parser("schedule", help="print minutes per notebook (docs/teaching.md's schedule)")
+    sc.add_argument("--src", default="notebooks")
     lt = sub.add_parser("lighten", help="store notebooks light, in place (no widget state, PNGs re-encoded smaller; "
                                          "text outputs, sources and cell ids unchanged); prints the size table")
     lt.add_argument("paths", nargs="+", help="NN_*.ipynb notebooks, or folders holding them")
@@ -814,6 +833,10 @@ def main(argv=None) -> int:
     elif a.cmd == "badges":
         changed = badge_folder(Path(a.folder), Path(a.pyproject))
         print(f"badges and install cell: {len(changed)} notebooks updated in {a.folder}")
+    elif a.cmd == "schedule":
+        print("notebook\trun_s\twords\tauto\tfree\tpoints\tminutes")
+        for p in sorted(Path(a.src).glob("[0-9][0-9]_*.ipynb")):
+            print("\t".join([p.name, *map(str, schedule_row(json.loads(p.read_text())).values())]))
     elif a.cmd == "check":
         bad = 0
         for p in sorted(Path(a.src).glob("[0-9][0-9]_*.ipynb")):
