@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from mi_lib.lessons.course import (cell_slice, contract_problems, execute, exercises, graded_results, leaks, main,
+from mi_lib.lessons.course import (cell_slice, contract_problems, execute, exercises, leaks, main,
                                    restore_checks, strip_hidden, student_notebook, student_source, wrong_notebook,
                                    wrong_source, write_student_edition)
 
@@ -163,6 +163,10 @@ def _no_free_response(nb):
 BROKEN = {  # variant: the problem contract_problems must name
     "no hidden block": (_edit(4, source="assert ans_hyp is None or isinstance(ans_hyp, float)"), "HIDDEN TESTS"),
     "no wrong answer": (_drop_wrong, "mi_lib.wrong"),
+    "a wrong answer that does not parse": (_edit(6, metadata={"nbgrader": {**SOL, "grade_id": "ex4-2"},
+                                                              "mi_lib": {"wrong": "ans_choice = "}}), "not valid Python"),
+    "no 'not answered yet'": (_edit(4, source="assert ans_hyp is None or isinstance(ans_hyp, float)\n### BEGIN HIDDEN "
+                                              "TESTS\nassert ans_hyp > 4.5\n### END HIDDEN TESTS"), "not answered yet"),
     "visible answer": (_edit(7, source="assert ans_choice is None or ans_choice == 'b'\n### BEGIN HIDDEN TESTS\n"
                                        "assert ans_choice == 'b'\n### END HIDDEN TESTS"), "shows 'b'"),
     "visible number in a comment": (_edit(10, source="try:\n    my_double(1)  # my_double(21) is 42\nexcept "
@@ -348,11 +352,16 @@ def test_student_edition_runs_top_to_bottom_unanswered(path, tmp_path):
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
 def test_every_auto_check_rejects_the_wrong_answer(path, tmp_path):
     """The wrong edition (each solution replaced by its mi_lib.wrong answer, hidden tests kept), run up to the last
-    graded cell: every auto-graded check fails."""
-    wrong = tmp_path / path.name
-    wrong.write_text(json.dumps(wrong_notebook(_nb(path))))
-    results = graded_results(wrong, timeout=900, cwd=tmp_path)
-    want = _graded_prefix_ids(_nb(path))
+    graded cell: each wrong answer runs (a wrong answer that raises would fail its check vacuously) and every
+    auto-graded check fails."""
+    nb = _nb(path)
+    ran = execute(wrong_notebook(nb), tmp_path, timeout=900)
+    broken = [ex["id"] for ex in exercises(nb) if ex["kind"] == "auto" and
+              any(o.get("output_type") == "error" for o in ran["cells"][ex["solution"]]["outputs"])]
+    assert not broken, f"{path.name}: wrong answers that raise instead of answering (mi_lib.wrong): {broken}"
+    results = {c["metadata"]["nbgrader"]["grade_id"]: not any(o.get("output_type") == "error" for o in c["outputs"])
+               for c in ran["cells"] if c["cell_type"] == "code" and c["metadata"].get("nbgrader", {}).get("grade")}
+    want = _graded_prefix_ids(nb)
     assert want and want <= set(results), f"{path.name}: checks that did not run: {sorted(want - set(results))}"
     passed = sorted(k for k in want if results[k])
     assert not passed, f"{path.name}: checks that accept the wrong answer: {passed}"

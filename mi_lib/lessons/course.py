@@ -511,6 +511,14 @@ def _none_bound_above(source: str, name: str) -> bool:
     return False
 
 
+def _parses(source: str) -> bool:
+    try:
+        _python(source)
+        return True
+    except SyntaxError:
+        return False
+
+
 def _auto_problems(nb: dict, ex: dict) -> list[str]:
     """Contract problems of auto exercise ``ex`` (see :func:`contract_problems`)."""
     cells, eid, out = nb["cells"], ex["id"], []
@@ -520,8 +528,13 @@ def _auto_problems(nb: dict, ex: dict) -> list[str]:
     if not [h for h in hidden_text(_src(cells[ex["check"]])) if h.strip()]:
         out.append(f"{eid}: the check cell has no (non-empty) {HIDDEN_BEGIN!r} block")
     wrong = sol.get("metadata", {}).get("mi_lib", {}).get("wrong")
-    if not wrong or not all(isinstance(w, str) and w.strip() for w in ([wrong] if isinstance(wrong, str) else wrong)):
+    wrongs = [wrong] if isinstance(wrong, str) else wrong or []
+    if not wrongs or not all(isinstance(w, str) and w.strip() for w in wrongs):
         out.append(f"{eid}: no wrong answer in the solution cell's metadata (mi_lib.wrong)")
+    elif not _parses(wrong_source(_src(sol), wrong)):
+        out.append(f"{eid}: the solution cell with its wrong answer (mi_lib.wrong) is not valid Python")
+    if f"{eid}: not answered yet" not in strip_hidden(_src(cells[ex["check"]])):
+        out.append(f"{eid}: the visible check never prints '{eid}: not answered yet'")
     if not region_text(_src(sol)):
         out.append(f"{eid}: the solution cell has no {BEGIN!r} region")
         return out
@@ -536,9 +549,10 @@ def contract_problems(nb: dict, number: int | None = None) -> list[str]:
 
     * ids ``exN-1``, ``exN-2``, ... in notebook order, 3-5 exercises from notebook 02 on, each with a title line
       ``### Exercise N.k (P points): ...`` above it and points > 0;
-    * an auto exercise: a graded check cell ``exN-k-check`` after the solution, with a non-empty hidden-test block,
-      a ``mi_lib.wrong`` answer in the solution cell's metadata, every answer the check reads bound to ``None`` above
-      the (top-level) region, and a visible part that shows none of the solution's literals (:func:`leaks`);
+    * an auto exercise: a graded check cell ``exN-k-check`` after the solution, with a non-empty hidden-test block
+      and a visible part that prints ``exN-k: not answered yet`` and shows none of the solution's literals
+      (:func:`leaks`); a ``mi_lib.wrong`` answer in the solution cell's metadata (the cell stays valid Python with
+      it); every answer the check reads bound to ``None`` above the (top-level) region;
     * a free-response exercise (a markdown solution + grade cell): a solution region holding a rubric; from
       notebook 04 on at least one."""
     exs, out = exercises(nb), []
