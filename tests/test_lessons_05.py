@@ -143,8 +143,9 @@ def test_scale_vs_depth_constant_prediction_draws_without_warning(model):
 
 
 def test_probe_data():
-    """The probe's data (notebook 05 section 6): its config has the scale stage's switches, the plain training set
-    is the augmented one without augmentation, and probe_set picks evenly spaced images of every room."""
+    """The probe's data (docs/recipe_history.md, "The controlled probe"): its config has the scale stage's switches,
+    the plain training set is the augmented one without augmentation, and probe_set picks evenly spaced images of
+    every room."""
     from mi_lib.lessons import n05_scale_probe as probe
     cfg = probe.probe_config(rooms=2, frames=8)
     m = cfg.model
@@ -179,3 +180,24 @@ def test_draw_scale_probe():
     assert len(fig.axes) == 2 and len(fig.axes[0].lines) == 6  # per room: S over the steps and its GT median
     assert [len(c.get_offsets()) for c in fig.axes[1].collections] == [6, 4, 4]
     _check(fig)
+
+
+def test_rebuilt_with_keeps_the_shared_weights_and_tiny_train_set():
+    """Exercise 5.4's helpers: the rebuilt model holds the trained weights of every tensor it shares (a log head's
+    output layer, of another shape, starts fresh), and the tiny set has the requested rooms."""
+    from mi_lib.lessons import n05_scale_probe as probe
+    cfg = resolve("full,tiny")
+    torch.manual_seed(0)
+    trained = MonoIndoor(cfg.model).eval()
+    leaky, lcfg = probe.rebuilt_with(trained, cfg, {"model.recipe.scale_fc_act": "leaky"})
+    assert lcfg.model.recipe.scale_fc_act == "leaky" and cfg.model.recipe.scale_fc_act != "leaky"
+    assert isinstance(leaky.scale_net.fc[1], torch.nn.LeakyReLU) and not leaky.training
+    ref = trained.state_dict()
+    assert all(torch.equal(v, ref[k]) for k, v in leaky.state_dict().items())
+    logm, _ = probe.rebuilt_with(trained, cfg, {"model.scale_head": "log"})
+    own = logm.state_dict()
+    fresh = [k for k in own if own[k].shape != ref.get(k, own[k][None]).shape or k not in ref]
+    assert fresh and all(k.startswith("scale_net.head") for k in fresh)
+    assert all(torch.equal(own[k], ref[k]) for k in own if k not in fresh)
+    ds = probe.tiny_train_set(cfg, rooms=2, frames=4)
+    assert ds.num_scenes == 2 and len(ds) == 2 * ds.targets_per_scene

@@ -2,7 +2,8 @@
 "per-pair scale ambiguity").
 
 From one pair of views, (S x D_rel, s x t) and (D, t) give the same warp: the photometric loss alone cannot tell the
-metres. The notebook's cells run a controlled probe in which they become observable: the **GT poses** (metric
+metres. The controlled probe (docs/recipe_history.md, "The controlled probe"; notebook 05 now shows the full-size
+scale stage, ``full_metric``, instead) makes them observable: the **GT poses** (metric
 translation, ``model.diagnostics.oracle_pose``) replace the pose network, the depth network's shape (encoder +
 decoder) is the shipped ``full`` model's, frozen (:func:`mi_lib.experiments.scale_stage.scale_model`), and only a fresh scale network is trained
 (:func:`mi_lib.experiments.scale_stage.train_scale`) with the project's loss (Eq. 7, no consistency term), with the CPU recipe's
@@ -14,18 +15,24 @@ scale switches (``recipe.rel_normalize``: S is the image's geometric-mean depth;
 * :func:`draw_scale_probe` - S over the steps per room (against each room's GT), and S against the GT median.
 * :func:`draw_scale_vs_room` - S against the room on the test split for several models (the shipped ``full`` and
   ``full_metric``: the same model after the scale stage), and their per-image median-scaling ratios.
+* :func:`rebuilt_with`, :func:`tiny_train_set` - exercise 5.4 (a dead scale head, diagnosed and revived): a trained
+  model rebuilt with other switches and its weights, and a training set of a few frames for a few steps.
 """
 from __future__ import annotations
 
+import copy
 
 import numpy as np
 import torch
-from mi_lib.config.loading import resolve, unaugmented
+
+from mi_lib.checkpoint import build_model
+from mi_lib.config.loading import apply_overrides, resolve, unaugmented
 from mi_lib.data.loader import make_dataset
 from mi_lib.data.synthetic.dataset import SyntheticDataset
 from mi_lib.experiments.scale_stage import stage_config
 
-__all__ = ["probe_config", "probe_datasets", "probe_set", "draw_scale_probe", "draw_scale_vs_room"]
+__all__ = ["probe_config", "probe_datasets", "probe_set", "draw_scale_probe", "draw_scale_vs_room", "rebuilt_with",
+           "tiny_train_set"]
 
 
 def probe_config(rooms: int = 8, frames: int = 20, height: int = 64, width: int = 96, seed: int = 0):
@@ -125,3 +132,22 @@ def draw_scale_vs_room(reports: dict, figsize=(11, 3.8)):
     bx.legend(fontsize=8)
     fig.tight_layout()
     return fig
+
+
+def rebuilt_with(trained, cfg, overrides: dict) -> tuple:
+    """``trained`` rebuilt with config ``cfg`` (its own) and ``overrides`` (e.g. ``{"model.recipe.scale_fc_act":
+    "leaky"}``): (model in eval mode, its config). The model holds every parameter and buffer of ``trained`` whose
+    name and shape it shares; the others (a log head's single output, say) keep their fresh initialisation. ``cfg``
+    is left unchanged."""
+    new_cfg = apply_overrides(copy.deepcopy(cfg), dict(overrides))
+    model = build_model(new_cfg)
+    own = model.state_dict()
+    model.load_state_dict({k: v for k, v in trained.state_dict().items() if k in own and own[k].shape == v.shape},
+                          strict=False)
+    return model.eval(), new_cfg
+
+
+def tiny_train_set(cfg, rooms: int = 2, frames: int = 6):
+    """The training split of ``cfg`` cut to ``rooms`` rooms of ``frames`` frames: a few steps' worth of batches."""
+    return make_dataset(apply_overrides(copy.deepcopy(cfg), {"data.num_scenes": rooms, "data.frames_per_scene": frames}),
+                        "train")
