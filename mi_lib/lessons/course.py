@@ -539,7 +539,7 @@ def _auto_problems(nb: dict, ex: dict) -> list[str]:
         out.append(f"{eid}: the solution cell has no {BEGIN!r} region")
         return out
     out += [f"{eid}: the answer {n} is not bound to None above the solution region"
-            for n in sorted(_answer_names(nb, ex)) if not _none_bound_above(_src(sol), n)]
+            for n in sorted(_answer_names(nb, ex)) if not n.startswith("_") and not _none_bound_above(_src(sol), n)]
     return out
 
 
@@ -548,11 +548,13 @@ def contract_problems(nb: dict, number: int | None = None) -> list[str]:
     breaks of the exercise contract (docs/teaching.md), read without running it; [] when nothing:
 
     * ids ``exN-1``, ``exN-2``, ... in notebook order, 3-5 exercises from notebook 02 on, each with a title line
-      ``### Exercise N.k (P points): ...`` above it and points > 0;
+      ``### Exercise N.k (P points): ...`` (a free-response one may say ``(P points, free response):``) above it and
+      points > 0;
     * an auto exercise: a graded check cell ``exN-k-check`` after the solution, with a non-empty hidden-test block
       and a visible part that prints ``exN-k: not answered yet`` and shows none of the solution's literals
       (:func:`leaks`); a ``mi_lib.wrong`` answer in the solution cell's metadata (the cell stays valid Python with
-      it); every answer the check reads bound to ``None`` above the (top-level) region;
+      it); every answer the check reads bound to ``None`` above the (top-level) region (``_name``s are the
+      solution's temporaries, read by hidden tests only);
     * a free-response exercise (a markdown solution + grade cell): a solution region holding a rubric; from
       notebook 04 on at least one."""
     exs, out = exercises(nb), []
@@ -565,7 +567,9 @@ def contract_problems(nb: dict, number: int | None = None) -> list[str]:
         if eid != f"ex{number}-{k}":
             out.append(f"{eid}: exercise {k} of notebook {number} must be ex{number}-{k}")
         title = f"Exercise {number}.{k} ({ex['points']} point{'s' if ex['points'] != 1 else ''}):"
-        if not ex["title"].startswith(title) or ex["points"] <= 0:
+        titled = ex["title"].startswith(title) or (ex["kind"] == "free-response" and ex["title"].startswith(
+            title.replace("):", ", free response):")))
+        if not titled or ex["points"] <= 0:
             out.append(f"{eid}: the markdown above must open with '### {title} <title>' (points > 0)")
         if ex["kind"] == "auto":
             out += _auto_problems(nb, ex)
