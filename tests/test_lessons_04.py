@@ -7,7 +7,10 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 import torch  # noqa: E402
 
+from mi_lib.checkpoint import load_pretrained  # noqa: E402
 from mi_lib.config.loading import resolve  # noqa: E402
+from mi_lib.evaluate.diagnose import input_dependence  # noqa: E402
+from mi_lib.evaluate.protocols import protocol_for  # noqa: E402
 from mi_lib.geometry import disp_to_depth  # noqa: E402
 from mi_lib.lessons import common  # noqa: E402
 from mi_lib.lessons import n04_baseline as L  # noqa: E402
@@ -93,3 +96,18 @@ def test_shared_depth_range_keeps_an_out_of_range_prediction_visible(rooms):
     panel = np.asarray(fig.axes[1].images[0].get_array(), dtype=float)  # row "bathroom", column "prediction"
     plt.close(fig)
     assert panel.max() > 40 and len(np.unique(panel.reshape(-1, 3), axis=0)) > 10  # not one solid (black) colour
+
+
+def test_test_images_spread_over_the_split_and_input_dependence_of_the_shipped_baseline():
+    """The notebook's input-dependence cell (issue 31): n04.test_images takes evenly spaced test images with their GT,
+    and the shipped baseline's map hardly varies across them while GT does."""
+    model, cfg = load_pretrained("monodepth2")
+    images, gts = L.test_images(cfg, 6)
+    assert images.shape == (6, 3, cfg.data.height, cfg.data.width) and gts.shape == (6, 1, cfg.data.height, cfg.data.width)
+    assert 0 <= float(images.min()) and float(images.max()) <= 1 and float(gts.max()) > 0
+    assert not torch.equal(images[0], images[-1])  # different images, not one repeated
+    proto = protocol_for(cfg.data.name)
+    with torch.no_grad():
+        pred = model.eval().predict_depth(images)
+    assert input_dependence(gts[:, 0], gts[:, 0], proto.min_depth, proto.max_depth) == pytest.approx(1.0)
+    assert input_dependence(pred[:, 0], gts[:, 0], proto.min_depth, proto.max_depth) < 0.05  # one map for every image

@@ -4,6 +4,7 @@
 * :func:`sigma_of_depth`: the inverse of Eq. 8 (which sigmoid value a depth needs under a fixed [min, max] range).
 * :func:`wasted_fraction`: how much of the fixed prior a room wastes (the rooms and their depth statistics:
   :func:`mi_lib.lessons.common.load_rooms`, :func:`~mi_lib.lessons.common.room_stats`).
+* :func:`test_images`: a handful of test images of a model's world and their GT (the input-dependence cell).
 * Figures: :func:`draw_disp_to_depth` (widget: min/max depth), :func:`draw_room_histograms`,
   :func:`draw_multiscale`, :func:`draw_prediction` (widget: frame; colour range from :func:`shared_depth_range`);
   the notebook makes the widgets with :func:`mi_lib.lessons.widgets.figure_widget`.
@@ -17,11 +18,13 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from mi_lib.config.loading import unaugmented
+from mi_lib.data.loader import make_dataset
 from mi_lib.geometry import depth_to_disp, disp_to_depth
 from mi_lib.evaluate.figures import colorize_depth
 from mi_lib.lessons.common import ROOM_COLORS, valid_depths
 
-__all__ = ["format_shapes", "sigma_of_depth", "wasted_fraction", "draw_disp_to_depth", "draw_room_histograms",
+__all__ = ["format_shapes", "sigma_of_depth", "wasted_fraction", "test_images", "draw_disp_to_depth", "draw_room_histograms",
            "draw_multiscale", "shared_depth_range", "draw_prediction"]
 
 
@@ -51,6 +54,15 @@ def wasted_fraction(d_lo: float, d_hi: float, min_depth: float, max_depth: float
     else:
         raise ValueError(f"space must be 'sigma' or 'depth'; got {space!r}")
     return 1.0 - used
+
+
+def test_images(cfg, n: int = 16):
+    """``n`` test-split images of ``cfg``'s world, evenly spaced over the split (so over its rooms), unaugmented,
+    and their GT depth: ``(n, 3, H, W)`` in [0, 1] and ``(n, 1, H, W)`` metres."""
+    test = make_dataset(unaugmented(cfg), "test", depth=True)
+    idx = np.linspace(0, len(test) - 1, min(n, len(test))).round().astype(int)
+    items = [test[int(i)] for i in idx]
+    return torch.stack([it[("color", 0, 0)] for it in items]), torch.stack([it["depth_gt"] for it in items])
 
 
 def draw_disp_to_depth(min_depth: float = 0.1, max_depth: float = 10.0, stats: dict | None = None,
