@@ -15,8 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from mi_lib.lessons.course import (cell_slice, contract_problems, execute, exercises, leaks, main,
-                                   restore_checks, strip_hidden, student_notebook, student_source, wrong_notebook,
+from mi_lib.lessons.course import (_none_bound_above, cell_slice, contract_problems, execute, exercises, leaks,
+                                   main, restore_checks, strip_hidden, student_notebook, student_source, wrong_notebook,
                                    wrong_source, write_student_edition)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -365,3 +365,13 @@ def test_every_auto_check_rejects_the_wrong_answer(path, tmp_path):
     assert want and want <= set(results), f"{path.name}: checks that did not run: {sorted(want - set(results))}"
     passed = sorted(k for k in want if results[k])
     assert not passed, f"{path.name}: checks that accept the wrong answer: {passed}"
+
+
+def test_none_binding_above_a_region_is_read_from_the_syntax():
+    """The answers pre-bound to None (issue 29's contract): one per line, a tuple, or a chain all count; a value
+    other than None, or a binding inside or below the region, does not."""
+    body = "\n### BEGIN SOLUTION\nx = 1\n### END SOLUTION\ny = None\n"
+    for above, names in [("a = None", {"a"}), ("a, b = None, None", {"a", "b"}), ("a = b = c = None  # answers",
+                         {"a", "b", "c"}), ("a = 0", set()), ("", set())]:
+        src = above + body
+        assert {n for n in "abcxy" if _none_bound_above(src, n)} == names, above

@@ -496,19 +496,29 @@ def _answer_names(nb: dict, ex: dict) -> set[str]:
     cells, sol = nb["cells"], _src(nb["cells"][ex["solution"]])
     top = [r for r, (_, _, indent) in zip(region_text(sol), _regions(sol, BEGIN, END)) if not indent]
     bound = set().union(*(_bound(_python(r)) for r in top)) if top else set()
-    return bound & _read(_python(_src(cells[ex["check"]])))
+    check = _python(_src(cells[ex["check"]]))
+    own = {n.id for n in ast.walk(check) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)}  # loop vars
+    return bound & (_read(check) - own)
 
 
 def _none_bound_above(source: str, name: str) -> bool:
-    """Whether a top-level line ``name = None`` (or ``a, name = None, None``; a comment may follow) stands above
-    the first top-level solution region of ``source``."""
+    """Whether a top-level statement ``name = None`` (or ``a, name = None, None``, or ``a = name = None``) stands
+    above the first top-level solution region of ``source``."""
     first = next((i for i, _, indent in _regions(source, BEGIN, END) if not indent), 0)
-    for line in source.splitlines()[:first]:
-        m = re.fullmatch(r"([A-Za-z_][\w, ]*?)\s*=\s*([None, ]+?)\s*(#.*)?", line)
-        if m and name in [n.strip() for n in m.group(1).split(",")] and set(m.group(2).replace(",", " ").split()) \
-                == {"None"}:
-            return True
-    return False
+    try:
+        above = _python("\n".join(source.splitlines()[:first]))
+    except SyntaxError:
+        return False
+
+    def nones(v):
+        return (isinstance(v, ast.Constant) and v.value is None) or (
+            isinstance(v, ast.Tuple) and all(nones(e) for e in v.elts))
+
+    def names(t):
+        return {t.id} if isinstance(t, ast.Name) else set().union(*map(names, t.elts)) if isinstance(
+            t, ast.Tuple) else set()
+    return any(isinstance(st, ast.Assign) and nones(st.value) and name in set().union(*map(names, st.targets))
+               for st in above.body)
 
 
 def _parses(source: str) -> bool:
