@@ -139,13 +139,17 @@ def test_rgbd_sequence_end_to_end(tmp_path, capsys):
     seq = write_sequences(tmp_path / "data", 1, 9, 96, 128, stride=1, trans_per_frame=0.03, rot_per_frame=0.5,
                           progress=False)[0]
     out = tmp_path / "out"
-    rc, err = run_cli([seq, "--out", out, "--steps", 2, "--size", "64x96"], capsys)
+    rc, err = run_cli([seq, "--out", out, "--steps", 2, "--size", "64x96", "--travelled", 0.24, "--train-speed"],
+                      capsys)
     assert rc == 0, err
     r = json.loads((out / "report.json").read_text())
+    assert r["training"]["known_speed"] == pytest.approx(0.24 / 8)  # the path over 8 frame steps, in the loss
+    assert r["scale"]["metric"] and r["scale"]["anchor"] == "travelled" and r["metrics"]["scaling"] == "none"
+    assert r["point_cloud"]["units"] == "metres" and r["room"]["gt"]["median_depth_m"] > 0
     assert r["kind"] == "rgbd" and r["frames"] == 9 and r["resolution"] == [64, 96] and r["training"]["steps"] == 2
     assert r["training"]["frame_ids"] == [0, -r["gap"], r["gap"]] and r["intrinsics"]["source"].endswith(".txt")
     assert {r_["gap"] for r_ in r["motion"]} == {1, 2, 3, 4}
-    for k in ("model", "constant_depth"):
+    for k in ("model", "constant_depth", "model (median-scaled)", "constant_depth (median-scaled)"):
         assert {"abs_rel", "rmse", "a1"} <= set(r["metrics"][k]) and np.isfinite(r["metrics"][k]["abs_rel"])
     from plyfile import PlyData
     v = PlyData.read(str(out / "room.ply"))["vertex"]
@@ -173,10 +177,13 @@ def test_video_end_to_end_with_assumed_intrinsics(tmp_path, capsys, scene):
         pytest.skip("cv2 cannot decode the MJPG/avi it wrote")
     cap.release()
     out = tmp_path / "out"
-    rc, err = run_cli([path, "--out", out, "--steps", 2, "--size", "64x96"], capsys)
+    rc, err = run_cli([path, "--out", out, "--steps", 2, "--size", "64x96", "--speed", 0.3], capsys)
     assert rc == 0, err
     r = json.loads((out / "report.json").read_text())
     assert r["kind"] == "video" and r["frames"] == 9 and "metrics" not in r
+    s = r["scale"]  # the frame rate read from the video: 10 fps, 8 frame steps, 0.8 s at 0.3 m/s
+    assert s["metric"] and s["fps"] == 10 and s["duration_s"] == 0.8 and s["travelled_m"] == pytest.approx(0.24)
+    assert s["factor"] > 0 and "- anchor: speed" in (out / "report.md").read_text()
     assert r["intrinsics"]["source"].startswith("assumed: 60 deg")
     assert "assumed: 60 deg" in (out / "report.md").read_text()
     assert (out / "room.ply").is_file() and len(list((out / "depth").glob("*_depth.png"))) == 9

@@ -2,7 +2,8 @@
 test-time training: self-supervised on the clip itself; ground truth, when there is some, is only scored).
 
 ``python -m mi_lib.experiments.own_room INPUT --out DIR [--minutes 3] [--intrinsics fx,fy,cx,cy] [--depth-scale 1000]
-[--export DIR]``
+[--export DIR] [--speed M_PER_S [--fps F] | --travelled METRES | --anchor depth|poses] [--train-speed]
+[--checkpoint CKPT]``
 
 INPUT (or ``embedded:<name>``, a clip shipped in the package): a video; an image folder (K: ``--intrinsics``, else
 ``camera-intrinsics.txt`` in it (beside a video), else a 60 deg horizontal field of view, said so); an RGB-D sequence
@@ -15,6 +16,9 @@ or a TUM sequence folder. It measures the motion and picks the frame gap g (:mod
 constant depth of mi_lib.evaluate.protocols.evaluate_depth_model). ``--export DIR``: also a small shipped model with the report
 (never into an existing shipped model). DIR holds exactly one run: one holding an earlier run is refused unless
 ``--overwrite``, and the new run is written beside it and replaces it whole at the end (mi_lib/experiments/run_folder.py).
+Scale: up to an unknown factor unless one known number is given (:mod:`mi_lib.experiments.own_room_scale`): then
+the depth maps, ``room.ply`` and the report's room size are in metres, and with GT depth the report scores AbsRel
+with no median scaling too. ``--checkpoint``: a trained model used as it is, nothing trained.
 Exit codes: 0 done; 2 bad input (one ``error:`` line); 3 parallax below ``footage.PARALLAX_FLOOR_PX`` at every gap
 (report written, nothing trained; ``--force`` trains anyway); 130 Ctrl-C (nothing written, an earlier run kept).
 Atomic writes; ``OMP_NUM_THREADS`` sets the threads.
@@ -34,7 +38,7 @@ import numpy as np
 
 from mi_lib.data import footage as fm, rgbd, tum
 from mi_lib.cli import description, user_errors
-from mi_lib.checkpoint import check_not_shipped, export_checkpoint
+from mi_lib.checkpoint import check_not_shipped, export_checkpoint, load_model
 from mi_lib.config.checks import check_config
 from mi_lib.config.loading import resolve
 from mi_lib.data.folder import list_images, read_video, VIDEO_EXTS
@@ -43,9 +47,12 @@ from mi_lib.data.io import atomic_path, read_rgb, write_text
 from mi_lib.data.registry import get_dataset
 from mi_lib.data.rgbd import is_sequence_dir
 from mi_lib.data.samples import resolve_root
+from mi_lib.evaluate.export import resolve_checkpoint
+from mi_lib.evaluate.metric_scale import room_size
 from mi_lib.evaluate.pointcloud import fuse_keyframes, keyframes, write_ply
 from mi_lib.evaluate.predict import predict_image, write_depth_pngs
 from mi_lib.evaluate.protocols import evaluate_depth_model, protocol_for
+from mi_lib.experiments import own_room_scale as osc
 from mi_lib.experiments.run_folder import check_replaceable, staged_run
 from mi_lib.geometry import scale_intrinsics
 from mi_lib.train.log import read_log
@@ -71,6 +78,11 @@ class Footage:
     data: dict
     has_depth: bool = False
     notes: list = field(default_factory=list)
+    poses: np.ndarray | None = None   # (N, 4, 4) GT camera-to-world T_w_c, or None
+    depth_files: list | None = None   # GT depth per frame (None where a frame has none), read by depth_reader
+    depth_reader: object = None
+    fps: float | None = None          # kept frames per second (video metadata, TUM timestamps), or None
+    stride: int = 1                   # every stride-th frame of the source kept
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -98,13 +110,15 @@ def _work_size(native: tuple) -> tuple[int, int]:
 def _video(path: str, spec) -> Footage:
     cap = cv2.VideoCapture(path)
     stride = max(1, math.ceil((cap.get(cv2.CAP_PROP_FRAME_COUNT) if cap.isOpened() else 0) / MAX_VIDEO_FRAMES))
+    fps = cap.get(cv2.CAP_PROP_FPS) if cap.isOpened() else 0.0
     cap.release()
     _, native = read_video(path, max_frames=1)  # ValueError when it cannot be decoded
     K, source = fm.footage_intrinsics(os.path.dirname(os.path.abspath(path)), spec, *native)
     frames, _ = read_video(path, stride, MAX_VIDEO_FRAMES, size=_work_size(native))
     extra = {"intrinsics": fm.k_spec(K), "stride": stride, "max_frames": MAX_VIDEO_FRAMES}
     return Footage("video", frames, K, native, source, {"name": "folder", "root": path, "extra": extra},
-                   notes=[f"every {stride}th video frame kept"] if stride > 1 else [])
+                   notes=[f"every {stride}th video frame kept"] if stride > 1 else [],
+                   fps=fps / stride if math.isfinite(fps) and fps > 0 else None, stride=stride)
 
 
 def _images(path: str, spec) -> Footage:
@@ -128,9 +142,11 @@ def _sequence(path: str, spec, depth_scale: float, is_tum: bool) -> Footage:
         source = seq.extra["intrinsics_source"]
         extra["depth_scale"] = float(depth_scale)
     check_decodes(seq.rgb)  # no frame damaged part-way (its header and end are checked by the loader)
-    name = "tum" if is_tum else "rgbd"
+    name, t = "tum" if is_tum else "rgbd", seq.extra.get("timestamps")
+    fps = (len(t) - 1) / (t[-1] - t[0]) if t is not None and len(t) > 1 and t[-1] > t[0] else None
     return Footage(name, seq.rgb, seq.K, image_size(seq.rgb[0]), source,
-                   {"name": name, "root": path, "extra": extra}, has_depth=seq.depth is not None)
+                   {"name": name, "root": path, "extra": extra}, has_depth=seq.depth is not None,
+                   poses=seq.poses, depth_files=seq.depth, depth_reader=seq.depth_reader, fps=fps)
 
 
 def load_footage(path, intrinsics=None, depth_scale: float = 1000.0) -> Footage:
@@ -148,9 +164,11 @@ def load_footage(path, intrinsics=None, depth_scale: float = 1000.0) -> Footage:
                      f"sequence folder") if os.path.isfile(path) else FileNotFoundError(f"input not found: {path}")
 
 
-def make_config(fo: Footage, gap: int, size: tuple[int, int], minutes: float, steps: int, out_dir):
-    """The ``real_clip`` recipe on this footage: frame_ids (0, -gap, gap), ``size`` (h, w), the budgets."""
-    over = {"data.name": fo.data["name"], "data.root": fo.data["root"], "data.extra": dict(fo.data["extra"]),
+def make_config(fo: Footage, gap: int, size: tuple[int, int], minutes: float, steps: int, out_dir,
+                known_speed: float = 0.0):
+    """The ``real_clip`` recipe on this footage: frame_ids (0, -gap, gap), ``size`` (h, w), the budgets;
+    ``known_speed`` > 0: metres per kept frame, PackNet-SfM's velocity term in the loss (``train.known_speed``)."""
+    over = {"train.known_speed": float(known_speed), "data.name": fo.data["name"], "data.root": fo.data["root"], "data.extra": dict(fo.data["extra"]),
             "data.height": size[0], "data.width": size[1], "model.frame_ids": [0, -gap, gap],
             "train.max_minutes": minutes, "train.max_steps": steps, "train.out_dir": str(out_dir),
             "train.batch_size": min(4, len(fo) - 2 * gap), "train.log_every": 5}
@@ -182,20 +200,33 @@ def _loss_plot(log_csv: Path, path: Path) -> list:
     return rows
 
 
-def _outputs(fo: Footage, model, cfg, gap: int, out: Path, device) -> dict:
-    """depth/ maps and room.ply; returns what was written."""
+def _net_frames(fo: Footage, cfg) -> tuple[list, np.ndarray]:
+    """Every frame (h, w, 3) uint8 at the network size, and K (3, 3) at that size."""
+    h, w = cfg.data.height, cfg.data.width
+    hw = fo.frame(0).shape[:2]
+    imgs = [cv2.resize(fo.frame(i), (w, h), interpolation=cv2.INTER_AREA) for i in range(len(fo))]
+    return imgs, scale_intrinsics(fo.work_K, w / hw[1], h / hw[0])
+
+
+def _outputs(fo: Footage, model, cfg, gap: int, out: Path, device, net: tuple, factor: float = 1.0) -> dict:
+    """depth/ maps and room.ply, each x ``factor`` (metres per model unit with a scale anchor, else 1), and the
+    room's size (the model's, and the GT's where the input has depth); returns what was written.
+    ``net``: (frames at the network size, K at it) of :func:`_net_frames`."""
     from tqdm.auto import tqdm
     h, w = cfg.data.height, cfg.data.width
     idx = np.unique(np.linspace(0, len(fo) - 1, min(MAX_DEPTH_MAPS, len(fo))).round().astype(int))
+    depths = []
     for i in tqdm(idx, desc="depth maps", unit="frame"):
-        write_depth_pngs(out / "depth", f"frame_{i:06d}", predict_image(model, fo.frame(int(i)), h, w, device))
+        depths.append(predict_image(model, fo.frame(int(i)), h, w, device) * factor)
+        write_depth_pngs(out / "depth", f"frame_{i:06d}", depths[-1])
     keys = keyframes(len(fo), gap)
-    hw = fo.frame(keys[0]).shape[:2]
-    imgs = [cv2.resize(fo.frame(k), (w, h), interpolation=cv2.INTER_AREA) for k in keys]
-    xyz, rgb = fuse_keyframes(model, imgs, scale_intrinsics(fo.work_K, w / hw[1], h / hw[0]), device)
+    xyz, rgb = fuse_keyframes(model, [net[0][k] for k in keys], net[1], device)
+    xyz = (xyz * factor).astype(np.float32)
     n = write_ply(out / "room.ply", xyz, rgb)
-    return {"depth_maps": len(idx), "point_cloud": {"file": "room.ply", "vertices": n, "keyframes": keys,
-                                                    "poses": "the model's pose network, chained"}}
+    room = {"model": room_size(depths, xyz), "gt": osc.gt_room(fo, idx, keys)}
+    return {"depth_maps": len(idx), "room": room,
+            "point_cloud": {"file": "room.ply", "vertices": n, "keyframes": keys, "units": "metres" if factor != 1.0
+                            else "model units", "poses": "the model's pose network, chained"}}
 
 
 def _write_report(r: dict, out: Path) -> None:
@@ -214,15 +245,27 @@ def _write_report(r: dict, out: Path) -> None:
         for x in r["motion"]]) + [""]
     if t:
         L += ["## Training", "", f"{t['steps']} steps in {t['seconds']:.0f} s ({t['stopped']}), batch "
-              f"{t['batch_size']}, loss {t['loss_first']} -> {t['loss_last']}", "", "![loss](loss.png)", ""]
+              f"{t['batch_size']}, loss {t['loss_first']} -> {t['loss_last']}" + (
+                  f"; known speed {t['known_speed']:.4g} m per frame in the loss" if t.get("known_speed") else ""),
+              "", "![loss](loss.png)", ""]
+    elif r.get("checkpoint"):
+        L += ["## Model", "", f"not trained here: {r['checkpoint']}", ""]
+    if "room" in r:
+        L += osc.report_lines(r, fm.markdown_table)
     if m:
         L += ["## Depth against GT (used only for this score)", ""] + fm.markdown_table(
-            ["", "AbsRel", "RMS", "d1"], [[k, m[k]["abs_rel"], m[k]["rmse"], m[k]["a1"]] for k in m if k != "n"])
-        L += ["", f"{m['n']} frames, median scaled per image, GT in (0.1, 10) m; constant_depth: a constant map, "
-              "median scaled (the reference to beat).", ""]
+            ["", "AbsRel", "RMS", "d1"], [[k, v["abs_rel"], v["rmse"], v["a1"]] for k, v in m.items()
+                                          if isinstance(v, dict)])
+        L += ["", f"{m['n']} frames, GT in (0.1, 10) m. " + (
+            f"model: the depth x the scale factor, NO median scaling; constant_depth: a constant at the true median "
+            f"depth ({m['true_median_m']} m), unscaled; (median-scaled): per image, the paper's protocol."
+            if m["scaling"] == "none" else "Median scaled per image; constant_depth: a constant map, median scaled "
+            "(the reference to beat)."), ""]
     if pc:
-        L += ["## Outputs", "", f"- depth/: {r['depth_maps']} frames (colour and 16-bit mm PNG, the model's scale)",
-              f"- room.ply: {pc['vertices']} points, keyframes {pc['keyframes']}, poses: {pc['poses']}", ""]
+        units = "metres" if r["scale"]["metric"] else "the model's scale, up to an unknown factor"
+        L += ["## Outputs", "", f"- depth/: {r['depth_maps']} frames (colour and 16-bit mm PNG, {units})",
+              f"- room.ply: {pc['vertices']} points ({pc['units']}), keyframes {pc['keyframes']}, poses: {pc['poses']}",
+              ""]
     write_text(out / "report.md", "\n".join(L))
     write_text(out / "report.json", json.dumps(r, indent=2, default=float))
 
@@ -270,23 +313,36 @@ def _check_paths(a: argparse.Namespace) -> Path:
     return out
 
 
-def _train_outputs(a: argparse.Namespace, fo: Footage, r: dict, size, eval_set, stage: Path) -> None:
-    """Train into ``stage/train`` and write the outputs and the report into ``stage`` (the report dict ``r``
-    grows). Interrupted when training was stopped by Ctrl-C."""
-    cfg = make_config(fo, r["gap"], size, a.minutes, a.steps, stage / "train")
+def _train(a: argparse.Namespace, fo: Footage, r: dict, size, stage: Path, anchor: dict | None):
+    """Train into ``stage/train`` (with the known speed in the loss for ``--train-speed``); (model, config). The
+    report dict ``r`` gets "training". Interrupted when training was stopped by Ctrl-C."""
+    speed = osc.speed_per_frame(anchor, fo, r["gap"]) if a.train_speed else 0.0
+    cfg = make_config(fo, r["gap"], size, a.minutes, a.steps, stage / "train", speed)
     s = train(cfg, resume=False)
     if s["stopped"] == "interrupted":
         raise Interrupted(f"interrupted at step {s['step']} of training")
-    model, device = s["model"].eval(), next(s["model"].parameters()).device
     loss = _loss_plot(stage / "train" / "log.csv", stage / "loss.png")
     r["training"] = {"steps": s["step"], "seconds": s["seconds"], "stopped": s["stopped"], "minutes": a.minutes,
                      "batch_size": cfg.train.batch_size, "frame_ids": list(cfg.model.frame_ids),
-                     "loss_first": round(loss[0][1], 4) if loss else None,
+                     "known_speed": speed, "loss_first": round(loss[0][1], 4) if loss else None,
                      "loss_last": round(loss[-1][1], 4) if loss else None}
-    if eval_set is not None:
-        res = evaluate_depth_model(model, eval_set, protocol_for(fo.data["name"]), device)
-        r["metrics"] = {"model": res["model"], "constant_depth": res["constant_depth"], "n": res["n"]}
-    r.update(_outputs(fo, model, cfg, r["gap"], stage, device))
+    return s["model"].eval(), cfg
+
+
+def _train_outputs(a: argparse.Namespace, fo: Footage, r: dict, size, eval_set, stage: Path, anchor: dict | None,
+                   given=None) -> None:
+    """Train (or take the ``--checkpoint`` model, ``given`` = (model, config)), fix the scale from the anchor, and
+    write the outputs and the report into ``stage`` (the report dict ``r`` grows)."""
+    model, cfg = given if given is not None else _train(a, fo, r, size, stage, anchor)
+    device = next(model.parameters()).device
+    net = _net_frames(fo, cfg)
+    median = None
+    if eval_set is not None:  # the paper's per-image median scaling first: its ratios are --anchor depth's factor
+        median = evaluate_depth_model(model, eval_set, protocol_for(fo.data["name"]), device, progress=False)
+    r["scale"] = osc.footage_scale(anchor, fo, model, *net, r["gap"], device, median)
+    if median is not None:
+        r["metrics"] = osc.depth_metrics(model, eval_set, fo.data["name"], device, r["scale"], median)
+    r.update(_outputs(fo, model, cfg, r["gap"], stage, device, net, r["scale"]["factor"]))
     _write_report(r, stage)
 
 
@@ -301,26 +357,46 @@ def _settle_config(out: Path) -> None:
         write_text(path, yaml.safe_dump(d, sort_keys=False))
 
 
+def _given_model(a: argparse.Namespace):
+    """``--checkpoint``: (model, config) of a trained model, used as it is (nothing trained); its frame gap and
+    resolution become ``a.gap`` and ``a.size``. None without it."""
+    if not a.checkpoint:
+        return None
+    if a.export or a.train_speed:
+        raise ValueError("--checkpoint uses a trained model as it is: --export and --train-speed need a training here")
+    model, cfg = load_model(resolve_checkpoint(a.checkpoint))
+    gaps = sorted({abs(f) for f in cfg.model.frame_ids if f})
+    if not gaps or (a.gap and a.gap not in gaps):
+        raise ValueError(f"--checkpoint {a.checkpoint}: its frame_ids {list(cfg.model.frame_ids)} have no source"
+                         + (f" {a.gap} frames away (--gap)" if gaps else ""))
+    a.gap, a.size = a.gap or gaps[-1], (cfg.data.height, cfg.data.width)
+    return model, cfg
+
+
 def run(a: argparse.Namespace) -> int:
     """The command (module docstring) with parsed arguments; ValueError / OSError for bad input, Interrupted for
     Ctrl-C in training. ``--out`` is written only at the end (:func:`mi_lib.experiments.run_folder.staged_run`)."""
     fo = load_footage(a.input, a.intrinsics, a.depth_scale)
+    anchor = osc.check_anchor(a, fo)  # a scale anchor the footage cannot give fails now
+    given = _given_model(a)
     size = a.size or fm.network_size(*fo.native)
     eval_set = _eval_set(fo, size)  # first: a bad depth PNG fails before anything is measured or written
     out = _check_paths(a)
     r = _measure(a, fo, size)
+    r["checkpoint"] = str(a.checkpoint) if given else None
     stop = r["below_floor"] and not a.force
     with staged_run(out, lock_subdirs=("train",)) as stage:
         if stop:
             r["status"] = f"stopped: parallax below {fm.PARALLAX_FLOOR_PX} px at every gap, nothing trained (--force)"
             _write_report(r, stage)
         else:
-            _train_outputs(a, fo, r, size, eval_set, stage)
+            _train_outputs(a, fo, r, size, eval_set, stage, anchor, given)
     if stop:
         print(f"{r['status']}; wrote {out / 'report.md'}", file=sys.stderr)
         return EXIT_NO_PARALLAX
     _settle_config(out)
     print(f"wrote {out / 'report.md'}, room.ply ({r['point_cloud']['vertices']} points), {r['depth_maps']} depth maps")
+    print("\n".join(osc.summary_lines(r)))
     if a.export:
         _export(out, Path(a.export), getattr(a, "command", ""))
     return 0
@@ -359,6 +435,17 @@ def main(argv=None) -> int:
     p.add_argument("--export", default=None, metavar="DIR", help="also write a small shipped model and the report "
                    "into DIR (mi_lib/checkpoints/<new name> for a shipped one; an existing shipped one is refused)")
     p.add_argument("--overwrite", action="store_true", help="replace the earlier run in --out (at the end, whole)")
+    p.add_argument("--speed", type=float, default=None, metavar="M_PER_S", help="scale anchor: the camera's mean "
+                   "speed, metres per second (with the clip's frame rate: the video's, TUM timestamps, or --fps)")
+    p.add_argument("--fps", type=float, default=None, help="the clip's frame rate for --speed (a folder of images)")
+    p.add_argument("--travelled", type=float, default=None, metavar="METRES",
+                   help="scale anchor: the camera's path length over the clip, metres")
+    p.add_argument("--anchor", default=None, choices=("depth", "poses"), help="scale anchor of an RGB-D or TUM "
+                   "folder: its depth frames (one factor for the clip) or its GT camera poses")
+    p.add_argument("--train-speed", action="store_true", help="also train with the known speed (PackNet-SfM's "
+                   "velocity term, train.known_speed) from --speed, --travelled or --anchor poses")
+    p.add_argument("--checkpoint", default=None, help="use this trained model (a checkpoint or a shipped name, "
+                   "e.g. own_room_tum) instead of training: its gap and resolution")
     a = p.parse_args(argv)
     threads = os.environ.get("OMP_NUM_THREADS", "")
     a.command = (f"OMP_NUM_THREADS={threads} " if threads else "") + "python -m mi_lib.experiments.own_room " + " ".join(
@@ -367,6 +454,8 @@ def main(argv=None) -> int:
             or a.gap < 0 or not a.minutes + a.steps > 0 or not a.depth_scale > 0):
         raise ValueError("--minutes, --steps, --gap must be finite and >= 0 (one budget > 0) and --depth-scale a "
                          "finite number > 0")
+    if not osc.finite_positive(a.speed, a.travelled, a.fps):
+        raise ValueError("--speed, --travelled and --fps must be finite numbers > 0")
     try:
         return run(a)
     except KeyboardInterrupt as e:
