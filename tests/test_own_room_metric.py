@@ -86,7 +86,7 @@ def write_images(folder, n=5):
 
 @pytest.mark.parametrize("extra, msg", [
     (["--speed", "0.5"], "--speed needs the clip's frame rate and a folder of images has none: give --fps"),
-    (["--anchor", "depth"], "--anchor depth needs the frames' own depth: this images input has none"),
+    (["--anchor", "depth"], "--anchor depth needs the frames' own depth: this input (a folder of images) has none"),
     (["--anchor", "poses"], "--anchor poses needs GT camera poses"),
     (["--speed", "0.5", "--travelled", "3"], "give one scale anchor, not --speed and --travelled"),
     (["--fps", "30"], "--fps is the clip's frame rate for --speed"),
@@ -139,3 +139,17 @@ def test_the_tum_clip_in_metres_from_its_poses_or_its_depth(tmp_path, capsys):
         assert m["model (median-scaled)"]["abs_rel"] < m["model"]["abs_rel"] < 1.6 * m["model (median-scaled)"]["abs_rel"]
         assert f"no median scaling: {m['model']['abs_rel']:.3f}" in text and "AbsRel" in text
     assert 0.7 < s["factor"] < 1.0  # depth: the model's depth is ~17 % too far
+
+
+# ------------------------------------------------------------------------------------------ the synthetic world
+def test_the_known_speed_check_on_the_shipped_full():
+    """``known_speed_check`` on 4 test images: the world moves 9 cm per kept frame (its GT, measured 0.089 m), the
+    factor is the known speed over the pose network's mean translation, and the depth as predicted scores worse than
+    median scaled (the shipped full is not metric: docs/own_room.md, 0.504 against 0.188 on all 152)."""
+    from mi_lib.checkpoint import load_pretrained
+    from mi_lib.experiments.known_speed_check import metric_rows
+    model, cfg = load_pretrained("full")
+    r = metric_rows(model, cfg, 0.09, eval_samples=4)
+    sp = r["speed"]
+    assert sp["gt_m"] == pytest.approx(0.09, rel=0.03) and sp["factor"] == pytest.approx(0.09 / sp["pred_m"])
+    assert r["n"] == 4 and r["none"] > r["median_scaled"] > 0 and r["vs_constant"] == r["speed_scaled"] / r["constant_at_mean"]

@@ -5,7 +5,8 @@ supervision): the factor is ``speed`` / the mean predicted ``||t||`` per frame o
 (:func:`mi_lib.evaluate.protocols.synthetic_pose_sequences`, pairs (j, j + 1)); a model trained with
 ``train.known_speed`` (or a geometric initial pose at the known speed, ``model.recipe.pose_init = geometry``) should
 need a factor of about 1. Printed per model, on the test split: AbsRel with no median scaling (as predicted, and x the
-speed factor), the paper's per-image median-scaled AbsRel, and a constant depth at the split's mean GT depth
+speed factor), under one factor from the GT (the median of the per-image ratios: what is left is the per-image
+scale), the paper's per-image median-scaled AbsRel, and a constant depth at the split's mean GT depth
 (unscaled). Issue 32 asks: no scaling <= 1.3 x median-scaled and <= 0.8 x that constant.
 
 ``python -m mi_lib.experiments.known_speed_check CKPT_OR_SHIPPED [...] --speed 0.09 [--eval-samples 152]``
@@ -60,10 +61,12 @@ def metric_rows(model, cfg, speed: float, eval_samples: int = 152) -> dict:
     raw = evaluate_depth_model(model, ds, protocol, scale=1.0, constant=mean_gt, **kw)
     sf = speed_factor(model, cfg, speed)
     spd = evaluate_depth_model(model, ds, protocol, scale=sf["factor"], constant=mean_gt, **kw)
+    g = float(np.median(med["ratios"]))  # one factor from the GT (evaluate --scaling global): the per-image part left
+    glob = evaluate_depth_model(model, ds, protocol, scale=g, constant=mean_gt, **kw)
     out = {"n": n, "mean_gt_m": mean_gt, "speed": sf, "median_scaled": med["model"]["abs_rel"],
            "none": raw["model"]["abs_rel"], "speed_scaled": spd["model"]["abs_rel"],
            "constant_at_mean": raw["constant_depth"]["abs_rel"],
-           "global_median_ratio": float(np.median(med["ratios"]))}
+           "global_median_ratio": g, "global_scaled": glob["model"]["abs_rel"]}
     best = out["speed_scaled"]
     out["vs_median_scaled"], out["vs_constant"] = best / out["median_scaled"], best / out["constant_at_mean"]
     return out
@@ -86,7 +89,8 @@ def main(argv=None) -> int:
         r = rows[name] = metric_rows(model, cfg, a.speed, a.eval_samples)
         print(f"{name}: n={r['n']} AbsRel median-scaled {r['median_scaled']:.3f} | no scaling {r['none']:.3f} | "
               f"x speed factor {r['speed']['factor']:.3f}: {r['speed_scaled']:.3f} | constant at the mean GT "
-              f"{r['mean_gt_m']:.2f} m: {r['constant_at_mean']:.3f} | ratios {r['vs_median_scaled']:.2f} x "
+              f"{r['mean_gt_m']:.2f} m: {r['constant_at_mean']:.3f} | one GT factor x{r['global_median_ratio']:.3f}: "
+              f"{r['global_scaled']:.3f} | ratios {r['vs_median_scaled']:.2f} x "
               f"median-scaled (<= 1.3), {r['vs_constant']:.2f} x constant (<= 0.8)")
     if a.out:
         write_text(a.out, json.dumps(rows, indent=2, default=float))

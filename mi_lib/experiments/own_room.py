@@ -168,8 +168,8 @@ def make_config(fo: Footage, gap: int, size: tuple[int, int], minutes: float, st
                 known_speed: float = 0.0):
     """The ``real_clip`` recipe on this footage: frame_ids (0, -gap, gap), ``size`` (h, w), the budgets;
     ``known_speed`` > 0: metres per kept frame, PackNet-SfM's velocity term in the loss (``train.known_speed``)."""
-    over = {"train.known_speed": float(known_speed), "data.name": fo.data["name"], "data.root": fo.data["root"], "data.extra": dict(fo.data["extra"]),
-            "data.height": size[0], "data.width": size[1], "model.frame_ids": [0, -gap, gap],
+    over = {"data.name": fo.data["name"], "data.root": fo.data["root"], "data.extra": dict(fo.data["extra"]),
+            "train.known_speed": float(known_speed), "data.height": size[0], "data.width": size[1], "model.frame_ids": [0, -gap, gap],
             "train.max_minutes": minutes, "train.max_steps": steps, "train.out_dir": str(out_dir),
             "train.batch_size": min(4, len(fo) - 2 * gap), "train.log_every": 5}
     if os.environ.get("OMP_NUM_THREADS", "").isdigit():
@@ -208,10 +208,11 @@ def _net_frames(fo: Footage, cfg) -> tuple[list, np.ndarray]:
     return imgs, scale_intrinsics(fo.work_K, w / hw[1], h / hw[0])
 
 
-def _outputs(fo: Footage, model, cfg, gap: int, out: Path, device, net: tuple, factor: float = 1.0) -> dict:
-    """depth/ maps and room.ply, each x ``factor`` (metres per model unit with a scale anchor, else 1), and the
-    room's size (the model's, and the GT's where the input has depth); returns what was written.
+def _outputs(fo: Footage, model, cfg, gap: int, out: Path, device, net: tuple, scale: dict) -> dict:
+    """depth/ maps and room.ply, each x ``scale["factor"]`` (metres per model unit with a scale anchor, else 1),
+    and the room's size (the model's, and the GT's where the input has depth); returns what was written.
     ``net``: (frames at the network size, K at it) of :func:`_net_frames`."""
+    factor = scale["factor"]
     from tqdm.auto import tqdm
     h, w = cfg.data.height, cfg.data.width
     idx = np.unique(np.linspace(0, len(fo) - 1, min(MAX_DEPTH_MAPS, len(fo))).round().astype(int))
@@ -225,8 +226,7 @@ def _outputs(fo: Footage, model, cfg, gap: int, out: Path, device, net: tuple, f
     n = write_ply(out / "room.ply", xyz, rgb)
     room = {"model": room_size(depths, xyz), "gt": osc.gt_room(fo, idx, keys)}
     return {"depth_maps": len(idx), "room": room,
-            "point_cloud": {"file": "room.ply", "vertices": n, "keyframes": keys, "units": "metres" if factor != 1.0
-                            else "model units", "poses": "the model's pose network, chained"}}
+            "point_cloud": {"file": "room.ply", "vertices": n, "keyframes": keys, "units": scale["units"], "poses": "the model's pose network, chained"}}
 
 
 def _write_report(r: dict, out: Path) -> None:
@@ -342,7 +342,7 @@ def _train_outputs(a: argparse.Namespace, fo: Footage, r: dict, size, eval_set, 
     r["scale"] = osc.footage_scale(anchor, fo, model, *net, r["gap"], device, median)
     if median is not None:
         r["metrics"] = osc.depth_metrics(model, eval_set, fo.data["name"], device, r["scale"], median)
-    r.update(_outputs(fo, model, cfg, r["gap"], stage, device, net, r["scale"]["factor"]))
+    r.update(_outputs(fo, model, cfg, r["gap"], stage, device, net, r["scale"]))
     _write_report(r, stage)
 
 

@@ -22,6 +22,7 @@ from mi_lib.evaluate.protocols import evaluate_depth_model, protocol_for
 __all__ = ["check_anchor", "speed_per_frame", "footage_scale", "depth_metrics", "gt_room", "UP_TO_SCALE",
            "summary_lines", "report_lines"]
 
+KINDS = {"video": "a video", "images": "a folder of images", "rgbd": "an RGB-D folder", "tum": "a TUM folder"}
 UP_TO_SCALE = ("up to scale: no known number was given, so depths, the point cloud and the sizes are in the "
                "model's own units (give --speed M_PER_S, --travelled METRES or, for an RGB-D or TUM folder, "
                "--anchor depth|poses for metres)")
@@ -40,11 +41,11 @@ def check_anchor(a, fo) -> dict | None:
         raise ValueError("--train-speed trains with the camera's known speed: give --speed, --travelled or "
                          "--anchor poses with it")
     if a.anchor == "depth" and not fo.has_depth:
-        raise ValueError(f"--anchor depth needs the frames' own depth: this {fo.kind} input has none (an RGB-D or TUM "
-                         f"sequence folder has it); give --speed or --travelled")
+        raise ValueError(f"--anchor depth needs the frames' own depth: this input ({KINDS[fo.kind]}) has none (an "
+                         f"RGB-D or TUM sequence folder has it); give --speed or --travelled")
     if a.anchor == "poses" and fo.poses is None:
-        raise ValueError(f"--anchor poses needs GT camera poses: this {fo.kind} input has none (a TUM folder's "
-                         f"groundtruth.txt, 7-Scenes pose files, pose.txt); give --speed or --travelled")
+        raise ValueError(f"--anchor poses needs GT camera poses: this input ({KINDS[fo.kind]}) has none (a TUM "
+                         f"folder's groundtruth.txt, 7-Scenes pose files, pose.txt); give --speed or --travelled")
     if a.anchor:
         return {"anchor": a.anchor}
     if a.travelled is not None:
@@ -54,7 +55,7 @@ def check_anchor(a, fo) -> dict | None:
     fps = a.fps / fo.stride if a.fps is not None else fo.fps
     if fps is None:
         where = {"video": "the video file gives none", "images": "a folder of images has none"}.get(
-            fo.kind, "this folder has no timestamps")
+            fo.kind, f"{KINDS[fo.kind]} has no timestamps")
         raise ValueError(f"--speed needs the clip's frame rate and {where}: give --fps FRAMES_PER_S (or "
                          f"--travelled METRES, the camera's path over the clip)")
     duration = (len(fo) - 1) / fps
@@ -151,8 +152,8 @@ def summary_lines(r: dict) -> list[str]:
     if not s["metric"]:
         lines = [UP_TO_SCALE, f"room (model units): {_size_text(room['model'], 'model units')}"]
     else:
-        lines = [f"scale: {s['factor']:.4g} m per model unit from --{'anchor ' + s['anchor'] if s['anchor'] in ('depth', 'poses') else s['anchor']}",
-                 f"room: {_size_text(room['model'], 'metres')}"]
+        flag = f"anchor {s['anchor']}" if s["anchor"] in ("depth", "poses") else s["anchor"]
+        lines = [f"scale: {s['factor']:.4g} m per model unit from --{flag}", f"room: {_size_text(room['model'], 'metres')}"]
     if room.get("gt"):
         lines.append(f"GT room: {_size_text(room['gt'], 'metres')}")
     if m.get("scaling") == "none":
@@ -172,9 +173,11 @@ def report_lines(r: dict, table) -> list[str]:
     if not s["metric"]:
         L += [f"**{UP_TO_SCALE}.**", ""]
     else:
-        how = {k: s[k] for k in ("speed_m_per_s", "fps", "duration_s", "travelled_m", "gt_path_m", "predicted_path",
-                                 "frames") if k in s}
-        L += [f"- anchor: {s['anchor']} ({', '.join(f'{k} {v:.4g}' for k, v in how.items())})",
+        names = {"speed_m_per_s": "speed (m/s)", "fps": "frames per second", "duration_s": "duration (s)",
+                 "travelled_m": "path (m)", "gt_path_m": "GT path (m)", "predicted_path": "predicted path (model "
+                 "units)", "frames": "frames"}
+        how = ", ".join(f"{v} {s[k]:.4g}" for k, v in names.items() if k in s)
+        L += [f"- anchor: {s['anchor']} ({how})",
               f"- factor: {s['factor']:.4g} metres per model unit: {s['note']}", ""]
     rows = [["model", room["model"]]] + ([["GT (sensor, GT poses)", room["gt"]]] if room.get("gt") else [])
     unit = "m" if s["metric"] else "model units"
