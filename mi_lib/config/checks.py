@@ -21,6 +21,10 @@ def _non_negative(v) -> bool:
     return v >= 0
 
 
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
 def _multiple_of_32(v) -> bool:
     return v > 0 and v % 32 == 0
 
@@ -47,6 +51,8 @@ CHECKS: dict[str, tuple] = {
     "train.consistency_frame": (lambda v: v in ("source", "target"), "'source' or 'target'"),
     "data.height": (_multiple_of_32, "a positive multiple of 32"),
     "data.width": (_multiple_of_32, "a positive multiple of 32"),
+    "data.room_scale": (lambda v: len(v) == 2 and all(_is_number(x) and x > 0 for x in v),
+                        "two positive factors [small, large], e.g. [1, 1]"),
     "model.width": (_at_least_one, ">= 1"),
     "model.scale_dropout": (lambda v: 0 <= v < 1, "in [0, 1)"),
     "model.min_depth": (_positive, "> 0"),

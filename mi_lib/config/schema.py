@@ -142,6 +142,8 @@ class DataConfig:
     num_scenes: int = 24
     frames_per_scene: int = 40
     val_scenes: int = 4
+    room_scale: tuple = (1.0, 1.0)  # (small, large) factors on the rooms' floor extents at the size schedule's two
+                                    # ends (bathroom, hall), log-interpolated between; (1, 1): the world as made
     cache: bool = True
     extra: dict = field(default_factory=dict)  # loader-specific keyword arguments
     diagnostics: DataDiagnostics = field(default_factory=DataDiagnostics)

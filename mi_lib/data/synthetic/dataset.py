@@ -60,6 +60,7 @@ class SyntheticDataset(torch.utils.data.Dataset):
         cache: in-memory cache of rendered frames: True (all), False (none) or the max number of frames.
         aug_seed: seeds the per-item augmentation generator (None = fresh entropy per item).
         device: torch device the renderer runs on (samples are returned on the CPU).
+        room_scale: (small, large) factors on the rooms' floor extents (``make_scene``; (1, 1): the default world).
     Items: dict with ("color", f, s), ("color_aug", f, s), ("K", s), ("inv_K", s), "depth_gt" (1, H, W) metres,
         ("T_gt", f) (4, 4) T_src_tgt for f != 0, "index" int, "scene" str; ("T_geo", f) (4, 4) the geometric
         initial pose when ``init_poses`` is set (:func:`mi_lib.data.geo_pose.attach_pose_table`).
@@ -69,7 +70,8 @@ class SyntheticDataset(torch.utils.data.Dataset):
                  height: int = 96, width: int = 128, mode: str = "handheld", frame_ids=(0, -1, 1), num_scales: int = 4,
                  color_aug: bool = False, flip: bool = False, seed: int = 0, stride: int | None = None,
                  trans_per_frame: float | None = None, rot_per_frame: float | None = None,
-                 exposure_std: float = 0.03, cache: bool | int = True, aug_seed: int | None = None, device="cpu"):
+                 exposure_std: float = 0.03, cache: bool | int = True, aug_seed: int | None = None, device="cpu",
+                 room_scale: tuple = (1.0, 1.0)):
         if split not in SPLITS:
             raise ValueError(f"split must be one of {tuple(SPLITS)}; got {split!r}")
         if mode not in MODES:
@@ -88,6 +90,7 @@ class SyntheticDataset(torch.utils.data.Dataset):
         self.split, self.mode, self.seed = split, mode, int(seed)
         self.height, self.width, self.num_scales = int(height), int(width), _positive_int("num_scales", num_scales)
         self.color_aug, self.flip, self.aug_seed, self.device = bool(color_aug), bool(flip), aug_seed, device
+        self.room_scale = tuple(float(v) for v in room_scale)
         self.traj_kwargs = dict(stride=stride, trans_per_frame=trans_per_frame, rot_per_frame=rot_per_frame,
                                 exposure_std=exposure_std)
         self.K = default_intrinsics(self.height, self.width)  # (3, 3) at (height, width)
@@ -113,7 +116,8 @@ class SyntheticDataset(torch.utils.data.Dataset):
         if not 0 <= i < self.num_scenes:
             raise IndexError(f"scene {i} out of range [0, {self.num_scenes})")
         if i not in self._scenes:
-            self._scenes[i] = make_scene(self.scene_seed(i), t=size_schedule(i), name=self.scene_name(i))
+            self._scenes[i] = make_scene(self.scene_seed(i), t=size_schedule(i), name=self.scene_name(i),
+                                         room_scale=self.room_scale)
         return self._scenes[i]
 
     def trajectory(self, i: int) -> Trajectory:

@@ -162,7 +162,8 @@ def _table(b, rng, along, normal, w0, sign, s0, s1, d0, d1, mats):
             _place(b, along, normal, w0, sign, *sa, *da, 0, h - th, "table", m)
 
 
-def make_scene(seed: int, t: float | None = None, name: str | None = None) -> Scene:
+def make_scene(seed: int, t: float | None = None, name: str | None = None,
+               room_scale: tuple = (1.0, 1.0)) -> Scene:
     """Build a furnished room, deterministic in ``seed``.
 
     Args:
@@ -170,11 +171,15 @@ def make_scene(seed: int, t: float | None = None, name: str | None = None) -> Sc
         t: room-size parameter in [0, 1] (0 bathroom 2 x 2 x 2.4 m, 1 hall 12 x 8 x 4 m); None draws it from the seed.
             It is jittered by +-0.04 and the aspect by +-8 %, so no two scenes are the same size.
         name: label (default ``"scene-<seed>"``).
+        room_scale: (small, large) factors on the floor extents (Lx, Ly) at t = 0 and t = 1, log-interpolated in
+            between (height and furniture unchanged): (1, 1) is the world above; e.g. (0.8, 1.6) widens the mix of
+            depth ranges (mi_lib/experiments/df_controlled.py). The size draws do not depend on it; the
+            furniture, posters and lights that follow are drawn for the new extents.
     Returns:
         :class:`Scene`.
     """
     rng = np.random.default_rng(int(seed))  # every step below draws from it, in this order
-    t, L = _room_size(rng, t)
+    t, L = _room_size(rng, t, room_scale)
     band = float(np.clip(0.12 * min(L[0], L[1]) + 0.2, 0.45, 1.5))  # depth of the wall-furniture band, metres
     clearing = np.array([[band, band], [L[0] - band, L[1] - band]])
     b = _Builder(rng)
@@ -191,9 +196,13 @@ def make_scene(seed: int, t: float | None = None, name: str | None = None) -> Sc
                  ambient=float(rng.uniform(0.3, 0.4)), clearing=clearing, lane_y=lane_y)
 
 
-def _room_size(rng, t: float | None) -> tuple[float, np.ndarray]:
+def _room_size(rng, t: float | None, room_scale: tuple = (1.0, 1.0)) -> tuple[float, np.ndarray]:
     """Jittered size parameter t in [0, 1] (drawn when None) and the (3,) room extents (Lx, Ly, Lz) in metres:
-    log-interpolated from SMALL_ROOM to LARGE_ROOM (height linearly), aspect jittered, Lx >= Ly."""
+    log-interpolated from SMALL_ROOM to LARGE_ROOM (height linearly), aspect jittered, Lx >= Ly; the floor extents
+    times ``room_scale[0] ** (1 - t) * room_scale[1] ** t`` (see :func:`make_scene`)."""
+    lo, hi = (float(v) for v in room_scale)
+    if not (lo > 0 and hi > 0):
+        raise ValueError(f"room_scale must be two positive factors; got {tuple(room_scale)}")
     t = float(rng.random() if t is None else t)
     if not 0.0 <= t <= 1.0:
         raise ValueError(f"room-size parameter t must be in [0, 1]; got {t}")
@@ -202,6 +211,8 @@ def _room_size(rng, t: float | None) -> tuple[float, np.ndarray]:
     Lx = sx * (bx / sx) ** t * rng.uniform(0.95, 1.08)
     Ly = sy * (by / sy) ** t * rng.uniform(0.95, 1.08)
     Lz = sz + (bz - sz) * t + rng.uniform(-0.05, 0.1)
+    k = lo ** (1 - t) * hi ** t  # 1 for the default (1, 1): the shipped worlds unchanged
+    Lx, Ly = Lx * k, Ly * k
     if Ly > Lx:
         Lx, Ly = Ly, Lx
     return t, np.array([Lx, Ly, Lz])
