@@ -168,13 +168,11 @@ class MonoIndoor(nn.Module):
                              f"mi_lib.data.geo_pose's table)")
         return torch.cat([inputs[("T_geo", f)] for f in sources])
 
-    def forward(self, inputs: dict, compute_source_depth: bool = True, poses: dict | None = None) -> dict:
-        """The outputs dict of a batch (see the class docstring). ``compute_source_depth``: also the sources' depth
-        ("depth_src", f), for Eq. 6. ``poses``: {f: ``T_src_tgt`` (B, 4, 4)} for every source f, used in place of the
-        pose network (e.g. :func:`gt_poses`); then ("T", f) = ("T_init", f) = poses[f] and there are no residual
-        stages."""
+    def _depth_outputs(self, inputs: dict, compute_source_depth: bool) -> dict:
+        """("disp", s), ("depth", 0, s) of the target, "scale" (, "scale_probs", "attention") and, with
+        ``compute_source_depth``, ("depth_src", f): the depth network on the target and the sources in one batch."""
         target = inputs[("color_aug", 0, 0)]
-        B, _, H, W = target.shape
+        B = target.shape[0]
         sources = [f for f in self.frame_ids if f != 0]
         imgs = [target] + ([inputs[("color_aug", f, 0)] for f in sources] if compute_source_depth else [])
         d = self.depth_forward(torch.cat(imgs))  # targets first, then each source: (B * n, ...)
@@ -188,6 +186,34 @@ class MonoIndoor(nn.Module):
         if compute_source_depth:
             for j, f in enumerate(sources):
                 outputs[("depth_src", f)] = d[("depth", 0, 0)][B * (j + 1):B * (j + 2)]
+        return outputs
+
+    def _given_depth_outputs(self, depth: torch.Tensor) -> dict:
+        """("depth", 0, s) and ("disp", s) = 1 / depth from a given target depth (B, 1, H, W) metres (the GT,
+        ``model.diagnostics.oracle_depth``), at least ``min_depth`` (a GT 0 = invalid would put points at the camera
+        centre); with ``recipe.v1_multiscale`` scale s is its nearest-neighbour (H/2^s, W/2^s) copy."""
+        depth = full_precision(depth).clamp_min(self.config.min_depth)  # (B, 1, H, W)
+        H, W = depth.shape[-2:]
+        outputs = {}
+        for s in self.scales:
+            d = depth
+            if s and self.config.recipe.v1_multiscale:
+                d = F.interpolate(depth, (H // 2 ** s, W // 2 ** s), mode="nearest")  # (B, 1, H_s, W_s)
+            outputs[("depth", 0, s)], outputs[("disp", s)] = d, 1.0 / d
+        return outputs
+
+    def forward(self, inputs: dict, compute_source_depth: bool = True, poses: dict | None = None,
+                depth: torch.Tensor | None = None) -> dict:
+        """The outputs dict of a batch (see the class docstring). ``compute_source_depth``: also the sources' depth
+        ("depth_src", f), for Eq. 6. ``poses``: {f: ``T_src_tgt`` (B, 4, 4)} for every source f, used in place of the
+        pose network (e.g. :func:`gt_poses`); then ("T", f) = ("T_init", f) = poses[f] and there are no residual
+        stages. ``depth``: the target depth (B, 1, H, W) metres used in place of the depth network (the GT,
+        ``model.diagnostics.oracle_depth``, a pose-only study): no depth network runs, no ("depth_src", f)."""
+        target = inputs[("color_aug", 0, 0)]
+        B = target.shape[0]
+        sources = [f for f in self.frame_ids if f != 0]
+        outputs = (self._depth_outputs(inputs, compute_source_depth) if depth is None
+                   else self._given_depth_outputs(depth))
         if not sources:
             return outputs
 

@@ -55,6 +55,7 @@ CHECKS: dict[str, tuple] = {
     "model.num_residual": (_non_negative, ">= 0"),
     "model.recipe.pose_init": (lambda v: v in ("posenet", "geometry"), "'posenet' or 'geometry'"),
     "model.recipe.pose_init_upscale": (_at_least_one, ">= 1"),
+    "model.diagnostics.residual_input": (lambda v: v in ("view", "source"), "'view' or 'source'"),
     "train.known_speed": (_non_negative, ">= 0 (0: off)"),
     "train.known_speed_weight": (_non_negative, ">= 0"),
 }

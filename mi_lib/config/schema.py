@@ -42,6 +42,10 @@ class ModelDiagnostics:
     pose_width: int = 0             # ResNet base width of the pose encoder (0: same as ``width``)
     oracle_pose: bool = False       # the GT ("T_gt", f) replace the pose network: the training step and the
                                     # scale stage pass them to ``MonoIndoor.forward(poses=...)`` (model.gt_poses)
+    oracle_depth: bool = False      # the GT "depth_gt" replaces the depth network (pose-only studies, e.g.
+                                    # mi_lib.experiments.rp_controlled): ``MonoIndoor.forward(depth=...)``
+    residual_input: str = "view"    # view (the paper: residual net i sees the i-th synthesized view V_i) | source
+                                    # (a control: it sees the un-warped source, same capacity, no synthesized view)
 
 
 @dataclass

@@ -80,12 +80,18 @@ class ResidualPoseNet(nn.Module):
             :class:`mi_lib.networks.pose_corr.CorrelationPoseEncoder`, for the CPU recipe; same interface).
         zero_init_initial: the initial PoseNet's head starts at the identity pose too (Monodepth2: random init).
         rot_scale, trans_scale: the heads' output factors (:class:`PoseDecoder`; 0.01 each in Monodepth2).
+        residual_input: "view" (the paper: residual net i sees (I_t, V_i)) or "source" (a control,
+            ``model.diagnostics.residual_input``: it sees (I_t, I_src), the un-warped source, so a gain that remains
+            is the extra capacity, not the synthesized view; mi_lib.experiments.rp_controlled).
     """
 
     def __init__(self, num_layers: int = 18, width: int = 64, num_residual: int = 1, pretrained: bool = False,
                  zero_init_residual: bool = True, encoder: str = "resnet", zero_init_initial: bool = False,
-                 rot_scale: float = 0.01, trans_scale: float = 0.01):
+                 rot_scale: float = 0.01, trans_scale: float = 0.01, residual_input: str = "view"):
         super().__init__()
+        if residual_input not in ("view", "source"):
+            raise ValueError(f"residual_input must be 'view' or 'source'; got {residual_input!r}")
+        self.residual_input = residual_input
         if encoder == "resnet":
             self.encoder = ResnetEncoder(num_layers, pretrained=pretrained, num_input_images=2, width=width)
         elif encoder == "correlation":
@@ -105,12 +111,13 @@ class ResidualPoseNet(nn.Module):
     def from_config(cls, cfg, pretrained: bool | None = None) -> "ResidualPoseNet":
         """The pose network of a :class:`mi_lib.config.schema.ModelConfig`: its ``num_layers``, ``num_residual``,
         ``residual_zero_init``, ``recipe.pose_encoder`` and ``diagnostics`` (pose width, initial head's zero init,
-        output factors). ``pretrained``: ImageNet init of the ResNet pose encoder (``None``: ``cfg.pretrained``)."""
+        output factors, the residual nets' input). ``pretrained``: ImageNet init of the ResNet pose encoder (``None``: ``cfg.pretrained``)."""
         d = cfg.diagnostics
         return cls(num_layers=cfg.num_layers, width=d.pose_width or cfg.width, num_residual=cfg.num_residual,
                    pretrained=cfg.pretrained if pretrained is None else bool(pretrained),
                    zero_init_residual=cfg.residual_zero_init, encoder=cfg.recipe.pose_encoder,
-                   zero_init_initial=d.pose_zero_init, rot_scale=d.pose_rot_scale, trans_scale=d.pose_trans_scale)
+                   zero_init_initial=d.pose_zero_init, rot_scale=d.pose_rot_scale, trans_scale=d.pose_trans_scale,
+                   residual_input=getattr(d, "residual_input", "view"))
 
     @property
     def num_residual(self) -> int:
@@ -158,7 +165,7 @@ class ResidualPoseNet(nn.Module):
             # V_{i+1} = V_i<proj(D_t, A_i)> (Eq. 13-14), V_0 = I_src; an input: no gradient into D_t or A_i
             view, _ = full_precision_warp(view, depth.detach(), A.detach(), K, inv_K)
             out["views"].append(view)
-            A = self.residual(i, target, view)
+            A = self.residual(i, target, view if self.residual_input == "view" else source)
             out["T_res"].append(A)
         with torch.autocast(A0.device.type, enabled=False):  # float32 products (Eq. 15)
             out["T"] = compose_residual(A0, out["T_res"])

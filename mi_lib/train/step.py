@@ -12,7 +12,7 @@ from mi_lib.config.schema import Config
 from mi_lib.train.device import amp_context, amp_scaler
 from mi_lib.model import gt_poses
 
-__all__ = ["train_step", "photometric_objective", "loss_weights", "oracle_poses", "LOSS_TERMS", "OPTIONAL_TERMS"]
+__all__ = ["train_step", "photometric_objective", "loss_weights", "oracle_poses", "oracle_depth", "LOSS_TERMS", "OPTIONAL_TERMS"]
 
 LOSS_TERMS = ("loss", "photometric", "smoothness", "consistency", "automask_frac")
 OPTIONAL_TERMS = ("speed",)  # present only when their option is on (train.known_speed)
@@ -35,13 +35,22 @@ def oracle_poses(batch: dict, cfg: Config) -> dict | None:
     return gt_poses(batch, cfg.model.frame_ids) if cfg.model.diagnostics.oracle_pose else None
 
 
+def oracle_depth(batch: dict, cfg: Config):
+    """The target depth the model is given instead of its depth network's: the batch's GT "depth_gt" (B, 1, H, W)
+    metres when ``model.diagnostics.oracle_depth`` is on (a pose-only study, mi_lib.experiments.rp_controlled),
+    else None (the depth network runs)."""
+    return batch["depth_gt"] if cfg.model.diagnostics.oracle_depth else None
+
+
 def photometric_objective(model, batch: dict, cfg: Config) -> dict:
     """The self-supervised objective, Eq. 7: the model on ``batch`` (the source depth only when the consistency
     weight ``train.gamma`` is positive; the GT poses in place of the pose network's with
-    ``model.diagnostics.oracle_pose``, :func:`oracle_poses`), then :func:`mi_lib.losses.total` with
+    ``model.diagnostics.oracle_pose``, :func:`oracle_poses`; the GT depth in place of the depth network's with
+    ``model.diagnostics.oracle_depth``, :func:`oracle_depth`), then :func:`mi_lib.losses.total` with
     :func:`loss_weights` of ``cfg``; with ``train.known_speed`` > 0 plus ``train.known_speed_weight`` x
     :func:`mi_lib.losses.known_speed_loss`."""
-    outputs = model(batch, compute_source_depth=cfg.train.gamma > 0, poses=oracle_poses(batch, cfg))
+    given = {} if not cfg.model.diagnostics.oracle_depth else {"depth": oracle_depth(batch, cfg)}
+    outputs = model(batch, compute_source_depth=cfg.train.gamma > 0, poses=oracle_poses(batch, cfg), **given)
     terms = losses.total(batch, outputs, **loss_weights(cfg))
     if cfg.train.known_speed > 0:  # PackNet-SfM's weak velocity term (train.known_speed), logged as "speed"
         terms["speed"] = losses.known_speed_loss(outputs, cfg.model.frame_ids, cfg.train.known_speed)
