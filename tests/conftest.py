@@ -39,7 +39,8 @@ _SLOW_TESTS = {"test_own_room_scores_a_paired_folder_against_its_depth",
                "test_euroc_odometry_beside_table_7", "test_script_user_error_is_one_line",
                "test_predict_skips_depth_pngs_and_evaluate_reads_rgbd",
                "test_ablation_table_1_trains_the_scale_network_rows",
-               "test_paper_models_start_every_resnet_from_imagenet", "test_train_cli_on_rgbd_and_refusal_as_folder"}
+               "test_paper_models_start_every_resnet_from_imagenet", "test_train_cli_on_rgbd_and_refusal_as_folder",
+               "test_rp_controlled_cli_smoke_run"}
 
 
 def pytest_collection_modifyitems(config, items):
