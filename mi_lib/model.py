@@ -14,7 +14,9 @@ Pose. ``ResidualPoseNet`` (Sec. 3.3) gives the final ``T_src_tgt`` per source (w
 loss warp the original source once with that pose (Eq. 2, 4), for each scale's depth upsampled to full size
 (Monodepth2), or, with ``recipe.v1_multiscale``, the source at scale s with the depth at scale s (Monodepth v1).
 ``forward(..., poses=...)`` takes the poses from elsewhere instead (the GT ones of :func:`gt_poses`, for the
-diagnostics and the scale stage: ``model.diagnostics.oracle_pose``, supplied by :func:`mi_lib.train.step.train_step`).
+diagnostics and the scale stage: ``model.diagnostics.oracle_pose``, supplied by :func:`mi_lib.train.step.train_step`);
+``forward(..., depth=...)`` takes the target depth from elsewhere instead of the depth network (the GT one, for the
+pose-only study ``mi_lib.experiments.rp_controlled``: ``model.diagnostics.oracle_depth``).
 
 Precision. Under ``torch.autocast`` (``train.amp``) the networks run in half precision, but depth, scale, poses and
 every warp are computed in float32 with autocast off (:func:`mi_lib.networks.residual_pose.full_precision_warp`): a
@@ -69,7 +71,7 @@ def depth_from_sigmoid(disp: torch.Tensor, scale: torch.Tensor | None, config: M
 class MonoIndoor(nn.Module):
     """Depth network (+ scale network) and residual pose network.
 
-    ``forward(inputs, compute_source_depth=True, poses=None)`` takes a batch in the sample layout
+    ``forward(inputs, compute_source_depth=True, poses=None, depth=None)`` takes a batch in the sample layout
     (``mi_lib.data.common``) and returns the outputs dict: ("disp", s), ("depth", 0, s), ("color", f, s), ("T", f),
     ("depth_src", f), "scale", "scale_probs", "attention", ("T_init", f), ("T_res", f, i), ("color_stage", f, i).
     """

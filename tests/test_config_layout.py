@@ -33,12 +33,13 @@ def _flat(d: dict, prefix: str = "") -> dict:
 
 
 # ------------------------------------------------------------------------------ one spelling, and the migration
-#: the 16 fields of the sub-sections, written out (not derived from the code under test)
+#: the 18 fields of the sub-sections, written out (not derived from the code under test)
 NESTED = {"model.recipe.pose_encoder", "model.recipe.init_depth", "model.recipe.v1_multiscale",
           "model.recipe.rel_normalize", "model.recipe.scale_fc_act", "model.recipe.pose_init",
           "model.recipe.pose_init_upscale", "model.diagnostics.pose_zero_init",
           "model.diagnostics.pose_rot_scale", "model.diagnostics.pose_trans_scale", "model.diagnostics.pose_width",
-          "model.diagnostics.oracle_pose", "train.recipe.pose_stage_steps", "train.diagnostics.pose_lr_mult",
+          "model.diagnostics.oracle_pose", "model.diagnostics.oracle_depth", "model.diagnostics.residual_input",
+          "train.recipe.pose_stage_steps", "train.diagnostics.pose_lr_mult",
           "train.diagnostics.warmup_steps", "data.diagnostics.val_frames_per_scene"}
 
 

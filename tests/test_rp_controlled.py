@@ -147,6 +147,9 @@ def test_shipped_results_are_consistent():
         c = res["criterion"][split]
         assert c["threshold_deg"] <= c["mean_deg"] and c["all_mean_deg"] < c["mean_deg"]
     _check_results(res)
+    for split in ("train", "test"):  # the loss's own minimum is the GT pose, well below standing still
+        ref = res["reference_photometric"][split]
+        assert ref["gt_pose"] < 0.5 * ref["identity"]
     assert (SHIPPED / "command.txt").read_text().startswith("python -m mi_lib.experiments.rp_controlled")
     assert sum(p.stat().st_size for p in SHIPPED.iterdir()) < 2_000_000
 

@@ -45,13 +45,16 @@ from mi_lib.config.schema import Config
 from mi_lib.data.io import write_text
 from mi_lib.data.loader import make_dataset
 from mi_lib.experiments.statistics import bootstrap_diff
+from mi_lib import losses
 from mi_lib.geometry import rotation_angle_deg
+from mi_lib.model import gt_poses
 from mi_lib.networks.residual_pose import compose_residual
 from mi_lib.train.fit import fit
+from mi_lib.train.step import loss_weights
 from mi_lib.train.run import seed_everything
 
 __all__ = ["ARMS", "STUDY", "study_config", "pair_angles", "select_pairs", "PairSubset", "composition_errors",
-           "evaluate_pairs", "run_arm", "summarize", "seed_interval", "format_summary", "main"]
+           "evaluate_pairs", "reference_photometric", "run_arm", "summarize", "seed_interval", "format_summary", "main"]
 
 #: arm -> its model overrides (module docstring); ``num_residual`` of the residual arms is set by ``study_config``
 ARMS = {"posenet": {"model.num_residual": 0},
@@ -170,6 +173,22 @@ def evaluate_pairs(model, subset: PairSubset, cfg: Config, batch_size: int = 16)
             rooms += scenes
     err = {key: np.concatenate([a[key] for a in acc], axis=-1) for key in acc[0]}
     return _split_result(err, rooms)
+
+
+@torch.no_grad()
+def reference_photometric(subset: PairSubset, cfg: Config, batch_size: int = 16) -> dict:
+    """The photometric term of Eq. 7 (:func:`mi_lib.losses.total` with the study's weights, GT depth) on the
+    un-augmented pairs of ``subset`` for two fixed poses: {"gt_pose": the GT relative poses (the loss's target),
+    "identity": standing still}, each the mean over batches. What the trained arms' loss (their log) sits between."""
+    model = build_model(cfg).eval()
+    sums, n = {"gt_pose": 0.0, "identity": 0.0}, 0
+    for batch, _ in _batches(subset, batch_size):
+        gt = gt_poses(batch, cfg.model.frame_ids)
+        for name, poses in (("gt_pose", gt), ("identity", {f: torch.eye(4).expand_as(T) for f, T in gt.items()})):
+            out = model(batch, compute_source_depth=False, poses=poses, depth=batch["depth_gt"])
+            sums[name] += float(losses.total(batch, out, **loss_weights(cfg))["photometric"])
+        n += 1
+    return {k: v / n for k, v in sums.items()}
 
 
 def _pairs(cfg: Config, split: str, fraction: float):
@@ -374,11 +393,18 @@ def main(argv=None) -> int:
     log(format_summary(summary))
     first = runs[str(seeds[0])][arms[0]]
     cfg = study_config(arms[0], a.residual, overrides=a.set)
+    ref = {}
+    for split in ("train", "test"):
+        ds, _, sel = _pairs(cfg, split, TOP_FRACTION)
+        ref[split] = reference_photometric(PairSubset(ds, sel["indices"]), cfg)
+        log(f"{split} photometric term: GT pose {ref[split]['gt_pose']:.4f}, identity {ref[split]['identity']:.4f}; "
+            f"the arms' last logged training loss " + ", ".join(
+                f"{arm} {np.mean([runs[str(s)][arm]['log'][-1]['photometric'] for s in seeds]):.4f}" for arm in arms))
     results = {"command": command, "steps": a.steps, "num_residual": a.residual, "seeds": seeds, "arms": arms,
                "criterion": {"rule": f"top {TOP_FRACTION:.4f} of the samples by the mean GT rotation angle of their "
                              f"two sources (world seed 0; test = the unseen test rooms)", **first["criterion"]},
                "study_switches": {**STUDY, "arms": ARMS, "lr": 1e-3, "lr_decay": "x0.1 from 75 % of the steps"},
-               "config": config_to_dict(cfg), "runs": runs, "summary": summary}
+               "config": config_to_dict(cfg), "reference_photometric": ref, "runs": runs, "summary": summary}
     write_text(out / "results.json", json.dumps(results, indent=1))
     write_text(out / "command.txt", command + "\n")
     write_text(out / "log.txt", "\n".join(lines) + "\n")

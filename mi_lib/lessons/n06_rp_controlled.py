@@ -91,8 +91,12 @@ def draw_rp_controlled(results: dict, figsize=(12, 4)):
         ax.set_title(f"{split} pairs ({'unseen rooms' if split == 'test' else 'training rooms'}; top third, "
                      f">= {c['threshold_deg']:.2f} deg)", fontsize=10)
         ax.grid(axis="y", alpha=0.3)
+    top = max(max(max(x) for x in np.asarray(v[sp]["rot_deg_per_seed"])) for v in fig_data["arms"].values()
+              for sp in ("train", "test"))
+    axes[0].set_ylim(0, 1.45 * top)  # room for the legend above the bars
     axes[0].set_ylabel("rotation error (deg, geodesic)")
-    axes[1].legend(fontsize=8, loc="upper left")
+    for ax in axes:
+        ax.legend(fontsize=7, loc="upper center", ncol=2)
     fig.suptitle(f"GT depth, pose only: rotation error per step of the composition ({fig_data['steps']} steps, "
                  f"{len(fig_data['seeds'])} seeds)", fontsize=11)
     fig.tight_layout()
