@@ -80,6 +80,8 @@ def test_gt_depth_switch_and_source_control_run_the_model():
     assert torch.equal(out[("depth", 0, 0)], batch["depth_gt"].clamp_min(cfg.model.min_depth))
     assert out[("depth", 0, 3)].shape[-2:] == (8, 12)  # v1 multiscale: the GT at the scale's own size
     assert ("T_res", -1, 0) in out and "scale" not in out  # no depth network ran
+    for f in (-1, 1):  # the final pose is the composition the study scores step by step
+        assert torch.allclose(out[("T", f)], out[("T_init", f)] @ out[("T_res", f, 0)], atol=1e-6)
     terms = photometric_objective(model, batch, cfg)
     terms["loss"].backward()
     assert all(p.grad is None for p in model.depth_encoder.parameters())
@@ -173,3 +175,13 @@ def test_the_source_control_feeds_the_residual_net_the_unwarped_source():
         assert not torch.allclose(a["T_res"][0], b["T_res"][0])
     with pytest.raises(ValueError, match="residual_input"):
         ResidualPoseNet(width=16, encoder="correlation", residual_input="warped")
+
+
+def test_the_arms_of_a_seed_start_from_one_initial_posenet():
+    nets = {}
+    for arm in rc.ARMS:
+        rc.seed_everything(0)
+        nets[arm] = rc.build_model(rc.study_config(arm)).pose_net
+    for arm in ("residual", "residual_source"):
+        for name, w in nets["posenet"].state_dict().items():
+            assert torch.equal(w, nets[arm].state_dict()[name]), name
