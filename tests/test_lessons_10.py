@@ -14,6 +14,7 @@ from mi_lib.data.loader import make_dataset  # noqa: E402
 from mi_lib.lessons import n10_failures as L  # noqa: E402
 from mi_lib.model import gt_poses  # noqa: E402
 from mi_lib.lessons.widgets import figure_widget  # noqa: E402
+from lesson_contract import check_lesson
 
 
 def _drawn(fig):
@@ -107,51 +108,9 @@ def _notebook(name):
     return json.loads((Path(__file__).resolve().parents[1] / "notebooks" / name).read_text())
 
 
-def _check_contract(nb, number, max_words):
-    """Learning goals first, takeaways last, <= max_words of markdown and <= 200 per cell, no stored error or nan, and
-    every exercise to the contract of issue 29 (answer pre-bound to None, a visible check that says "not answered
-    yet", a hidden block, a wrong answer in the metadata; free-response with a model answer and a rubric)."""
-    import re
-    cells = nb["cells"]
-    md = ["".join(c["source"]) for c in cells if c["cell_type"] == "markdown"]
-    words = [len(re.findall(r"\S+", s)) for s in md]
-    assert sum(words) <= max_words and max(words) <= 200, (sum(words), max(words))
-    assert "**You will learn**" in md[0] and md[-1].startswith("## Takeaways")
-    for c in cells:
-        for o in c.get("outputs", []):
-            assert o["output_type"] != "error", "".join(c["source"])[:80]
-            text = "".join(o.get("text", "")) + "".join(o.get("data", {}).get("text/plain", ""))
-            assert not re.search(r"\bnan\b", text), text[:200]
-    ids, points = [], {}
-    for i, c in enumerate(cells):
-        g = c["metadata"].get("nbgrader", {})
-        src = "".join(c["source"])
-        if g.get("solution") and c["cell_type"] == "code":
-            ids.append(g["grade_id"])
-            assert src.count("### BEGIN SOLUTION") == 1 and src.count("### END SOLUTION") == 1
-            above = src.split("### BEGIN SOLUTION")[0]
-            assert re.search(r"^\w[\w ,=]* = None\b", above, re.M), f"{g['grade_id']}: answer not pre-bound to None"
-            assert c["metadata"]["mi_lib"]["wrong"].strip(), g["grade_id"]
-            title = "".join(cells[i - 1]["source"]).splitlines()[0]
-            points[g["grade_id"]] = int(re.match(rf"### Exercise {number}\.\d+ \((\d+) points\): ", title).group(1))
-        elif g.get("solution"):  # free-response: a markdown answer cell
-            ids.append(g["grade_id"])
-            assert g["grade"] and src.startswith("=== BEGIN SOLUTION ===") and "**Rubric (" in src
-            assert src.rstrip().endswith("=== END SOLUTION ===")
-            title = "".join(cells[i - 1]["source"]).splitlines()[0]
-            assert int(re.match(rf"### Exercise {number}\.\d+ \((\d+) points\): ", title).group(1)) == g["points"]
-        elif g.get("grade"):
-            visible, sep, rest = src.partition("### BEGIN HIDDEN TESTS\n")
-            assert sep and "### END HIDDEN TESTS" in rest, g["grade_id"]
-            assert f'print("{g["grade_id"][:-6]}: not answered yet")' in visible, g["grade_id"]
-            assert points[g["grade_id"][:-6]] == g["points"], g["grade_id"]
-    assert ids == [f"ex{number}-{k}" for k in range(1, len(ids) + 1)] and 3 <= len(ids) <= 5, ids
-    return md
-
-
 def test_notebook_10_exercise_contract_and_one_place_per_figure():
     nb = _notebook("10_what_goes_wrong.ipynb")
-    md = _check_contract(nb, 10, 1700)
+    md = check_lesson(nb, 10, 1700)
     text = "\n".join(md)
     assert "cosine near 0" not in text and "06_residual_pose.ipynb" in text  # full's rotation error: 06's figure
     code = "\n".join("".join(c["source"]) for c in nb["cells"] if c["cell_type"] == "code")

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from mi_lib.lessons.badges import BADGE_ID
+
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))
 # import names of the declared dependencies (pyproject) and the standard library
@@ -68,3 +70,17 @@ def test_every_notebook_is_listed_in_the_readme():
         line = next((l for l in readme.splitlines() if p.name in l), None)
         assert line is not None, f"{p.name} is not listed in README.md"
         assert len(line.replace(p.name, "").strip(" |`-")) > 15, f"{p.name} has no one-line summary in README.md"
+
+
+def test_course_prose_budget_goals_and_takeaways():
+    """Issue 29: the course's prose <= 18k words (markdown, the badges cells not counted), no markdown cell over 200
+    words; each notebook opens with what you will learn and closes with its takeaways."""
+    total = 0
+    for path in NOTEBOOKS:
+        cells = json.loads(path.read_text())["cells"]
+        md = ["".join(c["source"]) for c in cells if c["cell_type"] == "markdown" and c.get("id") != BADGE_ID]
+        words = [len(re.findall(r"\S+", s)) for s in md]
+        assert max(words) <= 200, (path.name, max(words), md[words.index(max(words))][:80])
+        assert "You will learn" in md[0] and "Takeaways" in md[-1], path.name
+        total += sum(words)
+    assert total <= 18000, total
