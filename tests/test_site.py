@@ -67,7 +67,8 @@ def test_the_site_has_a_page_per_notebook_and_no_solution(tmp_path):
             assert marker not in raw, f"{f.name}: {marker!r} on the site"
     for nb_path, page in zip(NOTEBOOKS, pages):
         nb, text = json.loads(nb_path.read_text()), _text(page)
-        leaked = [line for line in _secret_lines(nb) if re.sub(r"\s+", " ", line) in text]
+        leaked = [line for line in _secret_lines(nb)  # whole lines: probe_gen = ... does not leak _gen = ...
+                  if re.search(r"(?<!\w)" + re.escape(re.sub(r"\s+", " ", line)), text)]
         assert not leaked, f"{page.name}: solution lines on the site: {leaked[:3]}"
         words = _words(text)
         for ex in exercises(nb):
