@@ -17,7 +17,7 @@ import sys
 from mi_lib.checkpoint import CheckpointError, NonFiniteWeights
 from mi_lib.losses import NonFiniteLoss
 
-__all__ = ["USER_ERRORS", "EXIT_USER_ERROR", "user_errors", "description"]
+__all__ = ["USER_ERRORS", "EXIT_USER_ERROR", "user_errors", "description", "parse_seeds"]
 
 EXIT_USER_ERROR = 2  # what argparse returns for a bad command line, too
 
@@ -42,3 +42,14 @@ def description(doc: str) -> str:
     """A command's ``--help`` description: the first paragraph of its module docstring, whole (its first line alone
     stops mid-sentence)."""
     return " ".join(doc.strip().split("\n\n")[0].split())
+
+
+def parse_seeds(text: str) -> list[int]:
+    """A ``--seeds`` argument ``"0,1,2"`` -> [0, 1, 2]; ValueError (a user error) unless distinct integers."""
+    try:
+        seeds = [int(s) for s in text.split(",") if s.strip()]
+    except ValueError:
+        raise ValueError(f"--seeds must be comma-separated integers, e.g. 0,1,2; got {text!r}") from None
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ValueError(f"--seeds must name one or more distinct seeds; got {text!r}")
+    return seeds

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from mi_lib.cli import parse_seeds
 from mi_lib.evaluate import protocols as evaluate, predict
 from mi_lib.checkpoint import (CheckpointError, build_model, export_checkpoint, load_model, save_checkpoint,
                                shipped_checkpoint)
@@ -104,3 +105,10 @@ def test_format_table_columns_in_paper_order():
                                      "a2": 0.95, "a3": 0.99}})
     head = t.splitlines()[0].split()
     assert head == ["AbsRel", "SqRel", "RMS", "RMSlog", "d1", "d2", "d3"]
+
+
+def test_parse_seeds_reads_distinct_integers_and_refuses_the_rest():
+    assert parse_seeds("0,1,2") == [0, 1, 2] and parse_seeds(" 3 ,") == [3]
+    for bad in ("", "0,0", "a,1", "1.5"):
+        with pytest.raises(ValueError, match="--seeds"):
+            parse_seeds(bad)

@@ -41,7 +41,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from mi_lib.cli import description, user_errors
+from mi_lib.cli import description, parse_seeds, user_errors
 from mi_lib.config.loading import resolve
 from mi_lib.data.io import write_text
 from mi_lib.data.loader import make_dataset
@@ -339,16 +339,6 @@ def ship(out, dest, command: str) -> list:
     return written + [dest / "command.txt"]
 
 
-def _parse_seeds(text: str) -> list:
-    try:
-        seeds = [int(s) for s in text.split(",") if s.strip()]
-    except ValueError:
-        raise ValueError(f"--seeds must be comma-separated integers, e.g. 0,1,2; got {text!r}") from None
-    if not seeds or len(set(seeds)) != len(seeds):
-        raise ValueError(f"--seeds must name one or more distinct seeds; got {text!r}")
-    return seeds
-
-
 @user_errors
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m mi_lib.experiments.df_controlled", description=description(__doc__))
@@ -375,7 +365,7 @@ def main(argv=None) -> int:
         raise ValueError(f"--arms must name arms of {', '.join(ARMS)}; got {a.arms!r}")
     if Path(a.results).name != a.results or not a.results.endswith(".json"):
         raise ValueError(f"--results must be a file name ending in .json; got {a.results!r}")
-    res = run(a.out, _parse_seeds(a.seeds), a.steps, a.train_rooms, a.frames, a.test_rooms, a.test_frames,
+    res = run(a.out, parse_seeds(a.seeds), a.steps, a.train_rooms, a.frames, a.test_rooms, a.test_frames,
               arms=arms, extra=a.set, progress=not a.quiet, command=command, results_name=a.results)
     print(format_summary(res))
     if a.ship:

@@ -39,7 +39,7 @@ import torch
 from scipy import stats as sp_stats
 
 from mi_lib.checkpoint import build_model
-from mi_lib.cli import description, user_errors
+from mi_lib.cli import description, parse_seeds, user_errors
 from mi_lib.config.loading import apply_overrides, config_to_dict, resolve, unaugmented
 from mi_lib.config.schema import Config
 from mi_lib.data.io import write_text
@@ -354,16 +354,6 @@ def ship(out: Path, dest: Path) -> list:
     return copied
 
 
-def _parse_seeds(text: str) -> list:
-    try:
-        seeds = [int(s) for s in text.split(",") if s.strip()]
-    except ValueError:
-        raise ValueError(f"--seeds must be comma-separated integers, e.g. 0,1,2; got {text!r}") from None
-    if not seeds or len(set(seeds)) != len(seeds):
-        raise ValueError(f"--seeds must name one or more distinct seeds; got {text!r}")
-    return seeds
-
-
 @user_errors
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m mi_lib.experiments.rp_controlled", description=description(__doc__))
@@ -375,7 +365,7 @@ def main(argv=None) -> int:
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="config overrides")
     p.add_argument("--ship", default=None, help="also copy results.json, command.txt and log.txt into this folder")
     a = p.parse_args(argv)
-    seeds, arms = _parse_seeds(a.seeds), [x.strip() for x in a.arms.split(",") if x.strip()]
+    seeds, arms = parse_seeds(a.seeds), [x.strip() for x in a.arms.split(",") if x.strip()]
     if a.steps < 1 or a.residual < 1 or not arms or any(x not in ARMS for x in arms):
         raise ValueError(f"--steps and --residual must be >= 1 and --arms a list of {tuple(ARMS)}; got {a.steps}, "
                          f"{a.residual}, {a.arms!r}")
