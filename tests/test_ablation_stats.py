@@ -69,8 +69,8 @@ def test_collapsed_seeds_are_those_that_score_the_constant_in_every_room():
 def test_test_config_fixes_the_evaluation_world():
     cfg = resolve("full,tiny", "demo_synthetic", ["train.seed=3"])
     c = scoring_config(cfg, 12, 6)
-    assert (c.train.seed, c.data.val_scenes, c.data.diagnostics.val_frames_per_scene) == (0, 12, 6)
-    assert cfg.train.seed == 3 and cfg.data.val_scenes == 4  # the caller's config is not changed
+    assert (c.world_seed, c.data.val_scenes, c.data.diagnostics.val_frames_per_scene) == (0, 12, 6)
+    assert cfg.world_seed == 3 and cfg.data.val_scenes == 4  # the caller's config is not changed
 
 
 def test_seeds_cli_trains_each_seed_in_its_own_folder_and_scores_the_same_rooms(tmp_path, capsys, monkeypatch):

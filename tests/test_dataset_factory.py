@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from mi_lib.config.checks import check_config
 from mi_lib.config.loading import apply_overrides, resolve
 from mi_lib.data import loader
 from mi_lib.data.registry import get_protocol
@@ -59,3 +60,21 @@ def test_keywords_of_real_datasets():
     assert "input_crop" not in loader.dataset_kwargs(cfg, "test", protocol=get_protocol("euroc"))
     apply_overrides(cfg, {"data.name": "folder"})
     assert "load_depth" not in loader.dataset_kwargs(cfg, "train")  # a video / image folder has no depth
+
+
+def test_world_seed_fixes_the_rooms_across_training_seeds():
+    """data.world_seed = -1 (default): the world follows train.seed (each seed its own rooms, as every shipped seed
+    run); >= 0: the same rooms and trajectories whatever train.seed, so seeds are paired on one world."""
+    base = ["data.height=32", "data.width=64", "data.num_scenes=2", "data.frames_per_scene=4", "data.val_scenes=2"]
+
+    def first_scene(*over):
+        ds = loader.make_dataset(resolve("monodepth2,tiny", None, [*base, *over]), "train")
+        return ds.scene_seed(0), ds.scene(0).size.copy()
+
+    assert first_scene("train.seed=1") != first_scene("train.seed=0")[0]  # follows the seed
+    a, b = first_scene("train.seed=1", "data.world_seed=0"), first_scene("train.seed=0")
+    assert a[0] == b[0] and np.array_equal(a[1], b[1])
+    assert first_scene("train.seed=5", "data.world_seed=3")[0] == first_scene("train.seed=3")[0]
+    for bad in ("-2", "1.5", "true"):
+        with pytest.raises(ValueError, match="data.world_seed"):
+            check_config(resolve(None, None, [f"data.world_seed={bad}"]))

@@ -101,6 +101,9 @@ def check_config(cfg: Config) -> Config:
             value = get_key(cfg, f"data.{name}")
             if isinstance(value, bool) or not isinstance(value, int) or value < least:
                 raise ValueError(f"config data.{name} = {value!r}: must be an integer >= {least}{hint}")
+        if isinstance(d.world_seed, bool) or not isinstance(d.world_seed, int) or d.world_seed < -1:
+            raise ValueError(f"config data.world_seed = {d.world_seed!r}: must be an integer >= -1 "
+                             f"(-1: follows train.seed)")
     for section in SECTIONS:  # +-inf passes the range tests above (lr = inf diverges at step 1)
         for name in _keys(getattr(cfg, section)):
             value = get_key(cfg, f"{section}.{name}")

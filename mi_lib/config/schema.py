@@ -146,6 +146,9 @@ class DataConfig:
     num_scenes: int = 24
     frames_per_scene: int = 40
     val_scenes: int = 4
+    world_seed: int = -1            # the synthetic world's seed (rooms, trajectories): -1 follows train.seed (each
+                                    # training seed its own rooms); >= 0 fixes the world, so seeds differ only in
+                                    # initialisation and data order (paired comparisons on the same rooms)
     room_scale: tuple = (1.0, 1.0)  # (small, large) factors on the rooms' floor extents at the size schedule's two
                                     # ends (bathroom, hall), log-interpolated between; (1, 1): the world as made
     cache: bool = True
@@ -159,6 +162,12 @@ class Config:
     train: TrainConfig = field(default_factory=TrainConfig)
     data: DataConfig = field(default_factory=DataConfig)
     preset: str = "full"
+
+    @property
+    def world_seed(self) -> int:
+        """The synthetic world's seed (its rooms and trajectories): ``data.world_seed`` when >= 0, else
+        ``train.seed``."""
+        return self.data.world_seed if self.data.world_seed >= 0 else self.train.seed
 
 
 _NO_DF = {"model.depth_factorization": False}

@@ -47,7 +47,7 @@ def dataset_kwargs(cfg, split: str, depth: bool | None = None, protocol=None) ->
     d, train = cfg.data, split == "train"
     kw = {"num_scales": len(cfg.model.scales), "color_aug": d.color_aug and train, "flip": d.flip and train}
     if d.name == "synthetic":
-        kw.update(num_scenes=d.num_scenes if train else d.val_scenes, mode=d.mode, seed=cfg.train.seed, cache=d.cache,
+        kw.update(num_scenes=d.num_scenes if train else d.val_scenes, mode=d.mode, seed=cfg.world_seed, cache=d.cache,
                   room_scale=tuple(d.room_scale),
                   frames_per_scene=d.frames_per_scene if train or not d.diagnostics.val_frames_per_scene
                   else d.diagnostics.val_frames_per_scene)

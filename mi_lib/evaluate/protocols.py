@@ -172,7 +172,7 @@ def synthetic_pose_sequences(cfg, num_scenes: int = 2, frames: int = 12, split: 
     samples with frame ids (0, 1) (sample j's target is frame j), at the model's resolution, trajectory mode and
     trajectory parameters (``cfg.data.extra``, e.g. the recipe's ``stride: 1``: the motion per frame it trained on)."""
     ds = SyntheticDataset(split=split, num_scenes=num_scenes, frames_per_scene=frames, height=cfg.data.height,
-                          width=cfg.data.width, mode=cfg.data.mode, frame_ids=(0, 1), seed=cfg.train.seed,
+                          width=cfg.data.width, mode=cfg.data.mode, frame_ids=(0, 1), seed=cfg.world_seed,
                           **dict(cfg.data.extra or {}))
     n = ds.targets_per_scene
     return [[ds[i * n + j] for j in range(n)] for i in range(num_scenes)]

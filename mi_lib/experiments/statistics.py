@@ -2,7 +2,7 @@
 bootstrap over test rooms for the difference between two rows.
 
 Why both. A row's AbsRel moves with the training seed (initialisation, batch order, augmentation and, in the
-synthetic world, the training rooms drawn: ``train.seed`` is also the world seed), and with the test rooms it is
+synthetic world, the training rooms drawn unless ``data.world_seed`` fixes them: by default the world follows ``train.seed``), and with the test rooms it is
 measured on. The seed spread says how much a retrain would move the row; the room bootstrap says how much the
 difference between two rows depends on which rooms were tested. A difference the text interprets should be larger
 than both.
@@ -32,7 +32,7 @@ def scoring_config(cfg, rooms: int, frames: int = 0):
     """``cfg`` with the evaluation world fixed: world seed 0, ``rooms`` test rooms of ``frames`` frames (0: the
     config's own), so every training seed is scored on the same rooms."""
     c = copy.deepcopy(cfg)
-    c.train.seed = 0
+    c.data.world_seed = 0
     c.data.val_scenes = int(rooms)
     if frames:
         c.data.diagnostics.val_frames_per_scene = int(frames)

@@ -50,7 +50,7 @@ def probe_datasets(cfg, test_rooms: int = 4) -> tuple:
     plain = unaugmented(cfg)
     d = cfg.data
     test_set = SyntheticDataset(split="test", num_scenes=test_rooms, frames_per_scene=d.frames_per_scene,
-                                height=d.height, width=d.width, mode=d.mode, frame_ids=(0,), seed=cfg.train.seed,
+                                height=d.height, width=d.width, mode=d.mode, frame_ids=(0,), seed=cfg.world_seed,
                                 **d.extra)
     return make_dataset(cfg, "train"), make_dataset(plain, "train"), test_set
 
