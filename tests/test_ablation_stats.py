@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from mi_lib.experiments import ablation
-from mi_lib.experiments.statistics import (bootstrap_diff, collapsed_seeds, format_seed_table, room_means,
+from mi_lib.experiments.statistics import (bootstrap_diff, collapsed_seeds, format_seed_table, room_means, seed_interval,
                                            scoring_config, seed_summary)
 from mi_lib.config.loading import resolve
 from mi_lib.checkpoint import build_model
@@ -169,3 +169,67 @@ def test_seeds_cli_rejects_a_bad_token(capsys):
 def test_shipped_seed_tokens_name_the_shipped_folders():
     assert ablation.shipped_name("shipped", "rp") == "rp"
     assert ablation.shipped_name("shipped:handheld", "full") == "handheld_full"
+
+
+def test_seed_interval_is_the_t_interval_of_the_mean():
+    """Known answer: values 1, 2, 3 (mean 2, s.d. 1, n 3): half width t(0.975, 2) / sqrt(3) = 4.3027 / 1.7321."""
+    ci = seed_interval([1.0, 2.0, 3.0])
+    assert ci["mean"] == pytest.approx(2.0) and ci["hi"] - 2.0 == pytest.approx(2.4841, abs=1e-4)
+    assert ci["lo"] == pytest.approx(2.0 - 2.4841, abs=1e-4)
+    one = seed_interval([0.5])
+    assert one["mean"] == 0.5 and one["lo"] == -np.inf and one["hi"] == np.inf
+
+
+def _diag(rows: dict, seeds=("0", "1", "2")) -> dict:
+    full = {f: [None] * len(seeds) for f, _ in ablation.DIAG_FIELDS}
+    return {"seeds": list(seeds), "rows": {k: {**full, **v} for k, v in rows.items()}, "layout_prior": 0.2,
+            "constant": 0.25, "images": 152, "eval_rooms": 4}
+
+
+def test_diagnosis_table_reports_intervals_over_seeds_and_ratios_to_the_references():
+    diag = _diag({"monodepth2": {"abs_rel": [0.14, 0.16, 0.18], "over_prior": [0.7, 0.8, 0.9],
+                                 "input_dependence": [0.5, 0.01, 0.6], "rot_err_deg": [0.2, 0.2, 0.2],
+                                 "rot_init_deg": [0.2, 0.2, 0.2], "identity_rot_deg": [1.0, 1.0, 1.0]},
+                  "full": {"abs_rel": [0.13, 0.14, 0.15], "over_prior": [0.65, 0.7, 0.75],
+                           "input_dependence": [0.5, 0.5, 0.5], "rot_err_deg": [0.15, 0.15, 0.15],
+                           "rot_init_deg": [0.2, 0.2, 0.2], "identity_rot_deg": [1.0, 1.0, 1.0],
+                           "s_spearman": [0.9, 0.8, 0.7], "s_span": [1.5, 1.5, 1.5]}})
+    lines = ablation.format_diagnosis_table(diag).splitlines()
+    assert "layout prior AbsRel 0.200, constant 0.250" in lines[0] and "152 test images" in lines[0]
+    md2, full = lines[2].split(), lines[3].split()
+    # mean 0.80, t interval 0.80 -+ 4.3027 * 0.1 / sqrt(3) = [0.55, 1.05]; the collapsed seed shows in dep.min
+    assert md2[:5] == ["monodepth2", "0.160", "0.80", "[0.55,", "1.05]"] and "0.01" in md2
+    # full - monodepth2 per seed: -0.01, -0.02, -0.03: mean -0.020, interval -0.02 -+ 4.3027 * 0.01 / sqrt(3)
+    assert full[:8] == ["full", "0.140", "0.70", "[0.58,", "0.82]", "-0.020", "[-0.045,", "+0.005]"]
+    # dep.min, rot, rot / initial, rot / identity, S rho, S span
+    assert full[-6:] == ["0.50", "0.15", "0.75", "0.15", "0.80", "1.50x"]
+    assert md2[-6:] == ["0.01", "0.20", "1.00", "0.20", "-", "-"]  # no S without DF
+
+
+def test_seeds_cli_diagnose_scores_every_seed_on_world_zero_and_ships_it(tmp_path, capsys, monkeypatch):
+    def fake_train(cfg, resume=True, progress=True):  # a one-stage run's files (no stage1), tagged with its folder
+        run = Path(cfg.train.out_dir)
+        run.mkdir(parents=True, exist_ok=True)
+        for name in ("log.csv", "config.yaml", "provenance.json"):
+            (run / name).write_text(f"{name}\n")
+        torch.manual_seed(cfg.train.seed)
+        return {"model": build_model(cfg)}
+    monkeypatch.setattr(ablation, "train", fake_train)
+    out, dst = tmp_path / "ab", tmp_path / "ship"
+    argv = ["--seeds", "0,1", "--out", str(out), "--eval-rooms", "2", "--eval-frames", "4", "--diagnose",
+            "--diagnose-rooms", "2", "--set", "data.num_scenes=1", "data.frames_per_scene=4", "data.world_seed=3",
+            "--ship", str(dst)]
+    assert ablation.main(argv) == 0
+    text = capsys.readouterr().out
+    saved = json.loads((out / "ablation_diagnosis.json").read_text())
+    assert saved["seeds"] == ["0", "1"] and saved["eval_rooms"] == 2 and saved["images"] == 4  # 2 rooms x 2 targets
+    for preset, r in saved["rows"].items():
+        assert all(len(v) == 2 for v in r.values())
+        assert r["over_prior"] == pytest.approx([a / saved["layout_prior"] for a in r["abs_rel"]])
+        assert all(x > 0 for x in r["identity_rot_deg"])  # the GT motion of the test pairs
+        assert (r["s_spearman"][0] is None) == (preset in ("monodepth2", "rp"))  # S only where DF is
+    assert r["abs_rel"][0] != r["abs_rel"][1]  # two seeds, two networks
+    assert ablation.format_diagnosis_table(saved) in text
+    assert json.loads((dst / "ablation_diagnosis.json").read_text()) == saved
+    assert (dst / "seed1" / "full" / "provenance.json").is_file() and not list(dst.rglob("log_stage1.csv"))
+    assert ablation.main(["--diagnose"]) == 2 and "give --seeds too" in capsys.readouterr().err

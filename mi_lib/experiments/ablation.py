@@ -6,13 +6,17 @@ trains each row's preset with ``mi_lib.train`` (resumable: re-running continues 
 ``train.recipe.pose_stage_steps`` each row is the two-stage recipe), evaluates on the config's test split and prints a
 table shaped like the paper's, with the budget stated and the paper's rows beside. ``--shipped`` evaluates the
 shipped checkpoints (Tables 2-3 rows) instead of training. ``--seeds ... --ship DIR`` also copies the seeds' scores
-and training logs into DIR (how mi_lib/checkpoints/seeds/<world>/ was made).
+and training logs into DIR (how mi_lib/checkpoints/seeds/<world>/ was made); ``--seeds ... --diagnose`` adds the
+diagnosis table of issue 34 (layout prior, input dependence, metric AbsRel, rotation against the initial pose and the
+identity, S; t intervals over seeds, every seed on the same rooms).
 """
 from __future__ import annotations
 
 import argparse
 import sys
 from pathlib import Path
+
+import numpy as np
 
 from mi_lib.checkpoint import load_model, shipped_checkpoint
 from mi_lib.cli import description, user_errors
@@ -24,10 +28,10 @@ from mi_lib.train.loop import train
 from mi_lib.evaluate.diagnose import layout_prior
 from mi_lib.data.io import atomic_path
 from mi_lib.data.registry import PAPER_TABLES
-from mi_lib.experiments.statistics import format_seed_table, per_room, scoring_config
+from mi_lib.experiments.statistics import format_seed_table, per_room, scoring_config, seed_interval
 from mi_lib.train.log import train_log_series
 
-__all__ = ["ABLATION_ROWS", "TABLE1_LABELS", "run_ablation", "seed_models", "run_seeds", "evaluate_rows",
+__all__ = ["ABLATION_ROWS", "TABLE1_LABELS", "run_ablation", "seed_models", "run_seeds", "diagnose_seeds", "format_diagnosis_table", "DIAG_FIELDS", "evaluate_rows",
            "format_ablation", "paper_block", "shipped_name", "seed_run_dir", "pose_stage_shares", "ship_seeds", "main"]
 
 # (preset, depth factorization, residual pose blocks) as the paper's Table 3
@@ -174,6 +178,87 @@ def run_seeds(seeds, out_dir="runs/ablation", eval_rooms: int = 32, eval_frames:
     return stats, pose
 
 
+#: the figures of :func:`diagnose_seeds` kept per row and seed: (name, path into the diagnose report)
+DIAG_FIELDS = (("abs_rel", ("abs_rel",)), ("over_prior", ("abs_rel_over_layout_prior",)),
+               ("abs_rel_metric", ("abs_rel_metric",)), ("abs_rel_global", ("abs_rel_global",)),
+               ("input_dependence", ("input_dependence",)), ("rot_err_deg", ("pose", "rot_err_deg")),
+               ("rot_init_deg", ("pose_initial", "rot_err_deg")), ("identity_rot_deg", ("pose", "gt_rot_deg")),
+               ("trans_cos", ("pose", "trans_cos")), ("s_spearman", ("scale", "spearman")),
+               ("s_span", ("scale", "span_5_95")), ("loss_over_gt", ("model_loss_over_gt",)))
+
+
+def _pick(rep: dict, path) -> float | None:
+    for key in path:
+        if not isinstance(rep, dict) or key not in rep:
+            return None
+        rep = rep[key]
+    return None if rep is None else float(rep)
+
+
+def diagnose_seeds(seeds, out_dir="runs/ablation", eval_rooms: int = 4, eval_samples: int = 0, progress=True,
+                   **kw) -> dict:
+    """Every Tables 2-3 row of every seed token (:func:`seed_models`: trained resumably, or shipped), each
+    diagnosed (:func:`mi_lib.evaluate.diagnose.diagnose`) on the same test split: ``eval_rooms`` rooms of world
+    seed 0 (:func:`mi_lib.experiments.statistics.scoring_config`), against one layout prior (world 0's training
+    rooms). Returns {"seeds", "rows": {preset: {field: [value per seed]}} (fields :data:`DIAG_FIELDS`; None where
+    a row has no such figure), "layout_prior", "constant": AbsRel of the two references, "images"}, also written
+    to ``out_dir``/ablation_diagnosis.json."""
+    rows: dict = {p: {f: [] for f, _ in DIAG_FIELDS} for p, _, _ in ABLATION_ROWS}
+    prior = ref = None
+    for token in seeds:
+        models, cfg = seed_models(token, out_dir, progress=progress, **kw)
+        cfg = scoring_config(cfg, eval_rooms)
+        if prior is None:
+            proto = protocol_for(cfg.data.name)
+            prior = layout_prior(make_dataset(unaugmented(cfg), "train", depth=True), proto.min_depth, proto.max_depth)
+        for preset, model in models.items():
+            rep = diagnose(model, cfg, "test", eval_samples, False, prior=prior)
+            for f, path in DIAG_FIELDS:
+                rows[preset][f].append(_pick(rep, path))
+            ref = rep
+    out = {"seeds": list(seeds), "rows": rows, "layout_prior": ref["abs_rel_layout_prior"],
+           "constant": ref["abs_rel_constant"], "images": ref["n"], "eval_rooms": eval_rooms}
+    write_json(out, Path(out_dir) / "ablation_diagnosis.json")
+    return out
+
+
+def format_diagnosis_table(diag: dict, reference: str = "monodepth2") -> str:
+    """:func:`diagnose_seeds`' result as a table: per row the mean over seeds of each figure, AbsRel over the
+    layout prior with its t interval over seeds (95 %), the paired difference to ``reference`` (same seed, same
+    rooms) with its t interval, the lowest input dependence over seeds (a collapsed seed reads ~0), and the
+    rotation error over the initial pose's and over the identity's (the GT motion)."""
+    m = lambda v: None if not v or any(x is None for x in v) else float(np.mean(v))  # noqa: E731
+    f = lambda x, fmt="{:.3f}": "-" if x is None else fmt.format(x)  # noqa: E731
+    n = len(diag["seeds"])
+    lines = [f"Rows over seeds {', '.join(map(str, diag['seeds']))}, each diagnosed on the same {diag['images']} test "
+             f"images ({diag['eval_rooms']} unseen rooms of world 0): layout prior AbsRel {diag['layout_prior']:.3f}, "
+             f"constant {diag['constant']:.3f}",
+             f"{'Model':<12}{'AbsRel':>8}{'/prior':>8}  {'95% (seeds)':<14}{'vs ' + reference:>10}  {'95% (seeds)':<16}"
+             f"{'metric':>8}{'dep.min':>8}{'rot':>7}{'/init':>7}{'/id':>7}{'S rho':>7}{'S span':>8}"]
+    ref = diag["rows"].get(reference)
+    for name, r in diag["rows"].items():
+        ci = seed_interval(r["over_prior"]) if n > 1 else None
+        ci_s = f"[{ci['lo']:.2f}, {ci['hi']:.2f}]" if ci else "-"
+        pair = ""
+        if ref is not None and name != reference:
+            d = seed_interval([b - a for a, b in zip(ref["abs_rel"], r["abs_rel"])])
+            pair = f"{d['mean']:+10.3f}  [{d['lo']:+.3f}, {d['hi']:+.3f}]" if n > 1 else f"{d['mean']:+10.3f}"
+        rot, init, ident = m(r["rot_err_deg"]), m(r["rot_init_deg"]), m(r["identity_rot_deg"])
+        deps = [x for x in r["input_dependence"] if x is not None]
+        lines.append(f"{name:<12}{f(m(r['abs_rel'])):>8}{f(m(r['over_prior']), '{:.2f}'):>8}  "
+                     f"{ci_s:<14}"
+                     f"{pair:<28}{f(m(r['abs_rel_metric'])):>8}{f(min(deps) if deps else None, '{:.2f}'):>8}"
+                     f"{f(rot, '{:.2f}'):>7}{f(rot / init if rot and init else None, '{:.2f}'):>7}"
+                     f"{f(rot / ident if rot and ident else None, '{:.2f}'):>7}{f(m(r['s_spearman']), '{:.2f}'):>7}"
+                     f"{f(m(r['s_span']), '{:.2f}x'):>8}".rstrip())
+    lines.append("/prior: AbsRel (median scaled) over the layout prior's (below 1 beats the average room); vs "
+                 f"{reference}: paired difference (negative: better); metric: AbsRel without median scaling; "
+                 "dep.min: the lowest input dependence over seeds (0: one map for every image); rot: rotation "
+                 "error (deg), over the initial pose's and the identity's (the GT motion); S rho / span: the "
+                 "scale's Spearman with the GT median depth and its 5-95 % span")
+    return "\n".join(lines)
+
+
 def seed_run_dir(out_dir, preset: str, k: int) -> Path:
     """Where :func:`seed_models` trains seed ``k`` of ``preset``: ``out_dir``/<preset> (k = 0) or
     ``out_dir``/seed<k>/<preset>."""
@@ -200,19 +285,25 @@ def pose_stage_shares(out_dir, seeds, last: int = 10) -> dict:
 
 def ship_seeds(out_dir, seeds, dst, command: str) -> Path:
     """Copy ``out_dir``/ablation_seeds.json and, for every integer seed k of ``seeds``, each row's training logs
-    (``log.csv``, the pose stage's ``stage1/log.csv`` as ``log_stage1.csv``, ``config.yaml``) into
+    (``log.csv``, ``config.yaml``, the pose stage's ``stage1/log.csv`` as ``log_stage1.csv`` where the run has one,
+    ``provenance.json`` where present) and, when written, ``ablation_diagnosis.json`` into
     ``dst``/seed<k>/<preset>/, plus ``dst``/command.txt = ``command``; no weights (the scores are in the JSON).
     "shipped" tokens are skipped: their logs lie beside the shipped checkpoints. Every file is written atomically.
     Returns ``dst``. Raises FileNotFoundError naming the first missing file."""
     import shutil
     files = [(Path(out_dir) / "ablation_seeds.json", Path(dst) / "ablation_seeds.json")]
+    if (Path(out_dir) / "ablation_diagnosis.json").is_file():  # written by --diagnose
+        files.append((Path(out_dir) / "ablation_diagnosis.json", Path(dst) / "ablation_diagnosis.json"))
     for token in seeds:
         if not token.isdigit():
             continue
         for preset, _, _ in ABLATION_ROWS:
             run, to = seed_run_dir(out_dir, preset, int(token)), Path(dst) / f"seed{token}" / preset
-            files += [(run / "log.csv", to / "log.csv"), (run / "stage1" / "log.csv", to / "log_stage1.csv"),
-                      (run / "config.yaml", to / "config.yaml")]
+            files += [(run / "log.csv", to / "log.csv"), (run / "config.yaml", to / "config.yaml")]
+            if (run / "stage1").is_dir():  # the two-stage recipe's pose stage (a one-stage run has none)
+                files.append((run / "stage1" / "log.csv", to / "log_stage1.csv"))
+            if (run / "provenance.json").is_file():  # the code's commit the run read (mi_lib/train/run_files.py)
+                files.append((run / "provenance.json", to / "provenance.json"))
     missing = [str(src) for src, _ in files if not src.is_file()]
     if missing:
         raise FileNotFoundError(f"--ship: {missing[0]} is missing (train that seed first)"
@@ -232,6 +323,10 @@ def _seeds_main(a: argparse.Namespace, argv_used) -> int:
     bad = [s for s in seeds if not (s == "shipped" or s.startswith("shipped:") or s.isdigit())]
     if bad:
         raise ValueError(f"--seeds takes non-negative integers, 'shipped' or 'shipped:<world>'; got {', '.join(bad)}")
+    if a.diagnose:
+        diag = diagnose_seeds(seeds, a.out, a.diagnose_rooms, steps=a.steps, width_preset=a.width, config=a.config,
+                              overrides=a.set)
+        print(format_diagnosis_table(diag))
     stats, pose = run_seeds(seeds, a.out, a.eval_rooms, a.eval_frames, steps=a.steps, width_preset=a.width,
                             config=a.config, overrides=a.set)
     print(f"Ablation over seeds {', '.join(seeds)}: each seed scored on the same {a.eval_rooms} test rooms")
@@ -270,7 +365,13 @@ def main(argv=None) -> int:
     p.add_argument("--eval-frames", type=int, default=10, help="with --seeds: frames rendered per test room")
     p.add_argument("--ship", default="", metavar="DIR", help="with --seeds: copy the scores (ablation_seeds.json) "
                    "and each trained seed's logs into DIR (e.g. mi_lib/checkpoints/seeds/walkthrough)")
+    p.add_argument("--diagnose", action="store_true", help="with --seeds: also the diagnosis table (layout prior, "
+                   "input dependence, metric AbsRel, rotation vs the initial pose and the identity, S; t intervals "
+                   "over seeds), written to OUT/ablation_diagnosis.json")
+    p.add_argument("--diagnose-rooms", type=int, default=4, help="with --diagnose: test rooms of world 0 diagnosed")
     a = p.parse_args(argv)
+    if a.diagnose and not a.seeds:
+        raise ValueError("--diagnose reports over seeds: give --seeds too")
     unknown = [s for s in a.presets.split(",") if s and s not in table_presets(a.table)]
     if unknown:
         raise ValueError(f"--presets {','.join(unknown)}: not a row of Table {a.table} (its rows: "

@@ -36,7 +36,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from scipy import stats as sp_stats
 
 from mi_lib.checkpoint import build_model
 from mi_lib.cli import description, parse_seeds, user_errors
@@ -44,7 +43,7 @@ from mi_lib.config.loading import apply_overrides, config_to_dict, resolve, unau
 from mi_lib.config.schema import Config
 from mi_lib.data.io import write_text
 from mi_lib.data.loader import make_dataset
-from mi_lib.experiments.statistics import bootstrap_diff
+from mi_lib.experiments.statistics import bootstrap_diff, seed_interval
 from mi_lib import losses
 from mi_lib.geometry import rotation_angle_deg
 from mi_lib.model import gt_poses
@@ -54,7 +53,7 @@ from mi_lib.train.step import loss_weights
 from mi_lib.train.run import seed_everything
 
 __all__ = ["ARMS", "STUDY", "study_config", "pair_angles", "select_pairs", "PairSubset", "composition_errors",
-           "evaluate_pairs", "reference_photometric", "run_arm", "summarize", "seed_interval", "format_summary", "main"]
+           "evaluate_pairs", "reference_photometric", "run_arm", "summarize", "format_summary", "main"]
 
 #: arm -> its model overrides (module docstring); ``num_residual`` of the residual arms is set by ``study_config``
 ARMS = {"posenet": {"model.num_residual": 0},
@@ -225,15 +224,6 @@ def run_arm(arm: str, seed: int, steps: int, num_residual: int = 1, fraction: fl
                          for s, sel in (("train", train_sel), ("test", test_sel))}}
     res["seconds"] = round(time.time() - t0, 1)
     return res
-
-
-def seed_interval(values, level: float = 0.95) -> dict:
-    """{"mean", "lo", "hi"}: a t interval over seeds of paired differences ``values`` (one per seed)."""
-    v = np.asarray(values, dtype=np.float64)
-    if len(v) < 2:
-        return {"mean": float(v.mean()), "lo": float("-inf"), "hi": float("inf")}
-    half = sp_stats.t.ppf(0.5 + level / 2, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v))
-    return {"mean": float(v.mean()), "lo": float(v.mean() - half), "hi": float(v.mean() + half)}
 
 
 #: the paired comparisons of :func:`summarize`: name -> ((arm, step) a, (arm, step) b), the difference is b - a

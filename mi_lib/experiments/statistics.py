@@ -21,10 +21,11 @@ from __future__ import annotations
 import copy
 
 import numpy as np
+from scipy import stats as sp_stats
 
 from mi_lib.evaluate.protocols import evaluate_depth_model, per_scene_errors, protocol_for
 
-__all__ = ["scoring_config", "per_room", "seed_summary", "bootstrap_diff", "room_means", "collapsed_seeds",
+__all__ = ["scoring_config", "per_room", "seed_summary", "bootstrap_diff", "seed_interval", "room_means", "collapsed_seeds",
            "format_seed_table"]
 
 
@@ -76,6 +77,15 @@ def bootstrap_diff(a: dict, b: dict, n_boot: int = 4000, level: float = 0.95, se
     q = (1 - level) / 2
     return {"diff": float(d.mean()), "lo": float(np.quantile(draws, q)), "hi": float(np.quantile(draws, 1 - q)),
             "rooms": len(rooms), "p_better": float((draws < 0).mean())}
+
+
+def seed_interval(values, level: float = 0.95) -> dict:
+    """{"mean", "lo", "hi"}: a t interval over seeds of paired differences ``values`` (one per seed)."""
+    v = np.asarray(values, dtype=np.float64)
+    if len(v) < 2:
+        return {"mean": float(v.mean()), "lo": float("-inf"), "hi": float("inf")}
+    half = sp_stats.t.ppf(0.5 + level / 2, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v))
+    return {"mean": float(v.mean()), "lo": float(v.mean() - half), "hi": float(v.mean() + half)}
 
 
 def collapsed_seeds(per_seed: list, constant: dict, tol: float = 1e-3, metric: str = "abs_rel") -> list:
