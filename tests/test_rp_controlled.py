@@ -11,7 +11,7 @@ import torch
 from mi_lib.config.checks import check_config
 from mi_lib.config.loading import apply_overrides
 from mi_lib.experiments import rp_controlled as rc
-from mi_lib.geometry import axis_angle_to_matrix
+from mi_lib.geometry import axis_angle_to_matrix, rotation_angle_deg
 from mi_lib.networks.residual_pose import ResidualPoseNet
 from mi_lib.lessons.n06_rp_controlled import draw_rp_controlled, load_rp_controlled, rp_figures
 from mi_lib.train.step import oracle_depth, photometric_objective
@@ -96,7 +96,7 @@ def test_rp_controlled_cli_smoke_run(tmp_path):
             "--set", "data.num_scenes=2", "data.frames_per_scene=8", "data.val_scenes=2"]
     assert rc.main(args) == 0
     res = json.loads((ship / "results.json").read_text())
-    assert sorted(res["runs"]) == ["0", "1"] and res["arms"] == list(rc.ARMS)
+    assert sorted(res["runs"]) == ["0", "1"] and res["arms"] == list(rc.DEFAULT_ARMS)
     assert len(res["runs"]["0"]["residual"]["test"]["rot_deg"]) == 2  # initial, after residual 1
     assert len(res["runs"]["0"]["posenet"]["test"]["rot_deg"]) == 1
     assert (ship / "command.txt").read_text().startswith("python -m mi_lib.experiments.rp_controlled --out")
@@ -185,3 +185,51 @@ def test_the_arms_of_a_seed_start_from_one_initial_posenet():
     for arm in ("residual", "residual_source"):
         for name, w in nets["posenet"].state_dict().items():
             assert torch.equal(w, nets[arm].state_dict()[name]), name
+
+
+def test_spoil_turns_the_pose_by_exactly_the_angle_about_a_drawn_axis():
+    T = _T([0.0, 0.6, 0.8], 2.0, (0.05, -0.02, 0.09))[0].float()
+    a, b = rc.spoil(T, 1.5, np.random.default_rng(0)), rc.spoil(T, 1.5, np.random.default_rng(1))
+    for S in (a, b):
+        assert float(rotation_angle_deg(torch.linalg.inv(T.double()) @ S.double())) == pytest.approx(1.5, abs=1e-4)
+        assert torch.equal(S[:3, 3], T[:3, 3])  # T @ R keeps the translation of T_src_tgt
+    assert not torch.allclose(a, b)  # another draw, another axis
+
+
+def test_spoiled_pairs_carry_the_gt_turned_by_the_angle_fixed_when_scored_redrawn_in_training():
+    cfg = rc.study_config("spoiled", overrides=["data.num_scenes=1", "data.frames_per_scene=6", "data.val_scenes=1",
+                                                "data.flip=true"])
+    assert cfg.model.recipe.pose_init == "geometry" and cfg.model.num_residual == 1
+    ds, aug, sel = rc._pairs(cfg, "train", 1.0)
+    assert not hasattr(ds, "init_poses") or ds.init_poses is None  # no OpenCV table: PairSubset supplies A_0
+    sub = rc.PairSubset(ds, sel["indices"], 1.5)
+    s0, again, s1 = sub[0], sub[0], sub[1]
+    for f in (-1, 1):
+        assert torch.equal(s0[("T_geo", f)], again[("T_geo", f)])  # the same pair scores the same start
+        err = rotation_angle_deg(torch.linalg.inv(s0[("T_gt", f)].double()) @ s0[("T_geo", f)].double())
+        assert float(err) == pytest.approx(1.5, abs=1e-3)
+    # in training the axis is redrawn with the sample's augmentation generator, flips included
+    augsub = rc.PairSubset(aug, sel["indices"], 1.5)
+    t = [augsub.get_sample(0, np.random.default_rng(k)) for k in range(6)]
+    assert not torch.allclose(t[0][("T_geo", 1)], t[1][("T_geo", 1)])
+    for s in t:
+        err = rotation_angle_deg(torch.linalg.inv(s[("T_gt", 1)].double()) @ s[("T_geo", 1)].double())
+        assert float(err) == pytest.approx(1.5, abs=1e-3)
+    assert ("T_geo", 1) not in rc.PairSubset(ds, sel["indices"])[0]  # the other arms: no spoiled start
+
+
+def test_rp_controlled_cli_spoiled_arms_start_at_the_spoil_angle(tmp_path):
+    out = tmp_path / "run"
+    args = ["--out", str(out), "--seeds", "0,1", "--steps", "2", "--arms", "spoiled,spoiled_source",
+            "--spoil-deg", "2.0", "--set", "data.num_scenes=2", "data.frames_per_scene=8", "data.val_scenes=2"]
+    assert rc.main(args) == 0
+    res = json.loads((out / "results.json").read_text())
+    for arm in ("spoiled", "spoiled_source"):
+        for split in ("train", "test"):
+            assert res["runs"]["0"][arm][split]["rot_deg"][0] == pytest.approx(2.0, abs=1e-3)  # A_0's error
+            assert len(res["runs"]["0"][arm][split]["rot_deg"]) == 2
+    g = res["summary"]["goal_spoiled"]
+    step = res["summary"]["comparisons"]["spoiled start: residual step (final - initial)"]["test"]["rot_deg"]
+    assert g["test_rot_relative_pct"] == step["relative_pct"] and "goal" not in res["summary"]
+    assert rc.main([*args[:8], "--spoil-deg", "1.0", *args[10:]]) == 2  # another spoil angle: another --out
+    assert rc.main(["--out", str(out), "--spoil-deg", "0"]) == 2

@@ -14,6 +14,14 @@ order and loss, through :func:`mi_lib.train.fit.fit`:
 * ``residual_source``: the control, the same networks but each residual net sees the un-warped source instead of
   the synthesized view (``model.diagnostics.residual_input = "source"``): what remains of the gain is capacity.
 
+Two more arms isolate the residual step itself, on an initial pose that is good but wrong by a known amount: A_0 is
+the GT relative pose turned by ``--spoil-deg`` degrees about a random axis (drawn per sample and per epoch in
+training, fixed per pair in scoring; :class:`PairSubset`), fed through the geometric-initialisation slot
+(``model.recipe.pose_init = "geometry"`` reads the batch's ("T_geo", f)), so only the residual PoseNet learns:
+
+* ``spoiled``: the residual PoseNet on the synthesized view (the paper's block): can it see and undo the error?
+* ``spoiled_source``: its control, the residual net on the un-warped source (it cannot see the error's effect).
+
 Scored on the un-augmented pairs (:func:`composition_errors`): the geodesic rotation error (deg) and the translation
 error (m) of the pose after each step of the composition (initial A_0, A_0 A_1, ...), against the GT relative pose,
 next to the identity pose (standing still: its error is the GT motion itself, the right reference).
@@ -27,6 +35,7 @@ arm vs arm) with a 95 % interval over seeds (t) and a paired bootstrap over test
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import shlex
 import shutil
@@ -52,13 +61,20 @@ from mi_lib.train.fit import fit
 from mi_lib.train.step import loss_weights
 from mi_lib.train.run import seed_everything
 
-__all__ = ["ARMS", "STUDY", "study_config", "pair_angles", "select_pairs", "PairSubset", "composition_errors",
+__all__ = ["ARMS", "SPOILED", "DEFAULT_ARMS", "SPOIL_DEG", "GOALS", "spoil", "STUDY", "study_config", "pair_angles", "select_pairs", "PairSubset", "composition_errors",
            "evaluate_pairs", "reference_photometric", "run_arm", "summarize", "format_summary", "main"]
 
 #: arm -> its model overrides (module docstring); ``num_residual`` of the residual arms is set by ``study_config``
 ARMS = {"posenet": {"model.num_residual": 0},
         "residual": {"model.diagnostics.residual_input": "view"},
-        "residual_source": {"model.diagnostics.residual_input": "source"}}
+        "residual_source": {"model.diagnostics.residual_input": "source"},
+        "spoiled": {"model.recipe.pose_init": "geometry", "model.diagnostics.residual_input": "view"},
+        "spoiled_source": {"model.recipe.pose_init": "geometry", "model.diagnostics.residual_input": "source"}}
+#: the arms whose initial pose is the spoiled GT pose (module docstring), and the CLI's default arms
+SPOILED = ("spoiled", "spoiled_source")
+DEFAULT_ARMS = ("posenet", "residual", "residual_source")
+#: the spoiled arms' initial rotation error (deg): about the top third's GT motion (1.45 deg on the test pairs)
+SPOIL_DEG = 1.5
 #: the study's switches on top of demo_synthetic: GT depth, pose only (no smoothness or consistency term: there is
 #: no predicted depth), world seed 0 for every training seed, 8 test rooms
 STUDY = {"model.diagnostics.oracle_depth": True, "train.tau": 0.0, "train.gamma": 0.0, "train.seed": 0,
@@ -101,21 +117,41 @@ def select_pairs(angles, fraction: float = TOP_FRACTION) -> dict:
             "all_mean_deg": float(a.mean()), "n": n, "of": len(a)}
 
 
+def spoil(T_gt: torch.Tensor, deg: float, rng) -> torch.Tensor:
+    """(4, 4) ``T_gt @ R``: the pose ``T_gt`` (``T_src_tgt``) turned by exactly ``deg`` degrees about an axis drawn
+    uniformly on the sphere from ``rng`` (its geodesic rotation error against ``T_gt`` is ``deg``; translation kept)."""
+    axis = rng.standard_normal(3)
+    axis = axis / np.linalg.norm(axis)
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    a = np.deg2rad(deg)
+    R = np.eye(4)
+    R[:3, :3] = np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K  # Rodrigues
+    return T_gt @ torch.as_tensor(R, dtype=T_gt.dtype)
+
+
 class PairSubset(torch.utils.data.Dataset):
     """The items ``indices`` of a dataset with ``get_sample(index, rng)`` (the trainer's seeded augmentation,
-    :class:`mi_lib.data.loader.SeededView`), re-indexed 0..len-1."""
+    :class:`mi_lib.data.loader.SeededView`), re-indexed 0..len-1. ``spoil_deg`` > 0: each sample also carries
+    ("T_geo", f) = :func:`spoil` of its ("T_gt", f) (after the flip, so the two agree), the axis drawn from the
+    sample's ``rng`` (a new one per epoch in training) or, by index, the same every time it is scored."""
 
-    def __init__(self, dataset, indices):
-        self.dataset, self.indices = dataset, [int(i) for i in indices]
+    def __init__(self, dataset, indices, spoil_deg: float = 0.0):
+        self.dataset, self.indices, self.spoil_deg = dataset, [int(i) for i in indices], float(spoil_deg)
 
     def __len__(self) -> int:
         return len(self.indices)
 
     def get_sample(self, i: int, rng=None) -> dict:
-        return self.dataset.get_sample(self.indices[i], rng)
+        s = self.dataset.get_sample(self.indices[i], rng)
+        if self.spoil_deg > 0:
+            rng = rng if rng is not None else np.random.default_rng([1, i])
+            for f in self.dataset.frame_ids:
+                if f != 0:
+                    s[("T_geo", f)] = spoil(s[("T_gt", f)], self.spoil_deg, rng)
+        return s
 
     def __getitem__(self, i: int) -> dict:
-        return self.get_sample(i, np.random.default_rng(0))
+        return self.get_sample(i, np.random.default_rng([0, i]))
 
 
 def composition_errors(T_init: torch.Tensor, residuals, T_gt: torch.Tensor) -> dict:
@@ -191,7 +227,10 @@ def reference_photometric(subset: PairSubset, cfg: Config, batch_size: int = 16)
 
 
 def _pairs(cfg: Config, split: str, fraction: float):
-    """(the unaugmented dataset of ``split``, its augmented training copy or None, the selection)."""
+    """(the unaugmented dataset of ``split``, its augmented training copy or None, the selection). A spoiled arm's
+    data are the PoseNet arms' (its ("T_geo", f) come from :class:`PairSubset`, not from OpenCV)."""
+    if cfg.model.recipe.pose_init == "geometry":
+        cfg = apply_overrides(copy.deepcopy(cfg), {"model.recipe.pose_init": "posenet"})  # (it sets in place)
     ds = make_dataset(unaugmented(cfg), split)
     sel = select_pairs(pair_angles(ds), fraction)
     aug = make_dataset(cfg, split) if split == "train" else None
@@ -199,11 +238,12 @@ def _pairs(cfg: Config, split: str, fraction: float):
 
 
 def run_arm(arm: str, seed: int, steps: int, num_residual: int = 1, fraction: float = TOP_FRACTION, lr: float = 1e-3,
-            overrides=(), progress: bool = False) -> dict:
+            overrides=(), progress: bool = False, spoil_deg: float = SPOIL_DEG) -> dict:
     """One arm and training seed: the pose network trained ``steps`` Adam steps (lr ``lr``, 10x lower for the last
     quarter) on the training selection by :func:`mi_lib.train.fit.fit` (Eq. 7's photometric term, GT depth), then
-    scored on the training and test selections. Returns {"train", "test": :func:`evaluate_pairs`, "log": fit's rows,
-    "criterion": {split: the selection without its indices}, "seconds"}."""
+    scored on the training and test selections. A spoiled arm's initial pose is the GT turned by ``spoil_deg``
+    (:class:`PairSubset`). Returns {"train", "test": :func:`evaluate_pairs`, "log": fit's rows, "criterion": {split:
+    the selection without its indices}, "seconds"} (and "spoil_deg" for a spoiled arm)."""
     cfg = study_config(arm, num_residual, overrides=overrides)
     t0 = time.time()
     train_ds, train_aug, train_sel = _pairs(cfg, "train", fraction)
@@ -215,13 +255,16 @@ def run_arm(arm: str, seed: int, steps: int, num_residual: int = 1, fraction: fl
     torch.set_num_threads(max(1, cfg.train.threads))
     model = build_model(cfg)
     opt = torch.optim.Adam(model.pose_net.parameters(), lr=lr)
-    log = fit(model, opt, PairSubset(train_aug, train_sel["indices"]), cfg, steps, seed=seed, progress=progress,
+    sp = spoil_deg if arm in SPOILED else 0.0
+    log = fit(model, opt, PairSubset(train_aug, train_sel["indices"], sp), cfg, steps, seed=seed, progress=progress,
               lr_at=lambda k: lr * (0.1 if k >= 0.75 * steps else 1.0), log_every=max(1, steps // 10),
               desc=f"{arm} seed {seed}")
-    res = {"train": evaluate_pairs(model, PairSubset(train_ds, train_sel["indices"]), cfg),
-           "test": evaluate_pairs(model, PairSubset(test_ds, test_sel["indices"]), cfg), "log": log,
+    res = {"train": evaluate_pairs(model, PairSubset(train_ds, train_sel["indices"], sp), cfg),
+           "test": evaluate_pairs(model, PairSubset(test_ds, test_sel["indices"], sp), cfg), "log": log,
            "criterion": {s: {k: v for k, v in sel.items() if k != "indices"}
                          for s, sel in (("train", train_sel), ("test", test_sel))}}
+    if sp:
+        res["spoil_deg"] = sp
     res["seconds"] = round(time.time() - t0, 1)
     return res
 
@@ -235,7 +278,13 @@ COMPARISONS = {
     "control step (residual_source arm: final - initial)": (("residual_source", 0), ("residual_source", -1)),
     "control arm - posenet arm (final poses)": (("posenet", -1), ("residual_source", -1)),
     "synthesized view - un-warped source (final poses)": (("residual_source", -1), ("residual", -1)),
+    "spoiled start: residual step (final - initial)": (("spoiled", 0), ("spoiled", -1)),
+    "spoiled start: control step (final - initial)": (("spoiled_source", 0), ("spoiled_source", -1)),
+    "spoiled start: view - source (final poses)": (("spoiled_source", -1), ("spoiled", -1)),
 }
+#: the comparison each goal reads: the residual step's relative change of the test rotation error
+GOALS = {"goal": "residual step (residual arm: final - initial)",
+         "goal_spoiled": "spoiled start: residual step (final - initial)"}
 METRICS = ("rot_deg", "trans_m")
 
 
@@ -280,10 +329,12 @@ def summarize(runs: dict, goal_pct: float = 30.0) -> dict:
         if a[0] in arms and b[0] in arms:
             out["comparisons"][name] = {sp: {m: _comparison(runs, seeds, a, b, sp, m) for m in METRICS}
                                         for sp in ("train", "test")}
-    step = out["comparisons"].get("residual step (residual arm: final - initial)")
-    if step is not None:
-        rel = step["test"]["rot_deg"]["relative_pct"]
-        out["goal"] = {"target_pct": -goal_pct, "test_rot_relative_pct": rel, "met": bool(rel <= -goal_pct)}
+    for key, name in GOALS.items():
+        step = out["comparisons"].get(name)
+        if step is not None:
+            rel = step["test"]["rot_deg"]["relative_pct"]
+            out[key] = {"target_pct": -goal_pct, "test_rot_relative_pct": rel, "met": bool(rel <= -goal_pct),
+                        "comparison": name}
     return out
 
 
@@ -307,14 +358,17 @@ def format_summary(summary: dict) -> str:
             lines.append(f"  {name:<54}{split:>6} {r['seeds']['mean']:+.3f} [{r['seeds']['lo']:+.3f}, "
                          f"{r['seeds']['hi']:+.3f}] [{r['rooms']['lo']:+.3f}, {r['rooms']['hi']:+.3f}] "
                          f"{r['relative_pct']:+.1f} %")
-    if "goal" in summary:
-        g = summary["goal"]
-        lines.append(f"goal (residual step <= {g['target_pct']:.0f} % test rotation error): "
-                     f"{g['test_rot_relative_pct']:+.1f} % -> {'met' if g['met'] else 'NOT met'}")
+    for key in GOALS:
+        if key in summary:
+            g = summary[key]
+            start = " from the spoiled start" if key == "goal_spoiled" else ""
+            lines.append(f"goal (residual step{start} <= {g['target_pct']:.0f} % test rotation error): "
+                         f"{g['test_rot_relative_pct']:+.1f} % -> {'met' if g['met'] else 'NOT met'}")
     return "\n".join(lines)
 
 
-def _run_all(out: Path, seeds: list, arms: list, steps: int, num_residual: int, overrides, log) -> dict:
+def _run_all(out: Path, seeds: list, arms: list, steps: int, num_residual: int, overrides, log,
+             spoil_deg: float = SPOIL_DEG) -> dict:
     """Every (seed, arm) run, each kept in ``out/runs/<seed>_<arm>.json`` (a finished one is read back)."""
     runs = {}
     for seed in seeds:
@@ -322,10 +376,12 @@ def _run_all(out: Path, seeds: list, arms: list, steps: int, num_residual: int, 
             path = out / "runs" / f"{seed}_{arm}.json"
             if path.exists():
                 res = json.loads(path.read_text())
-                if res.get("steps") != steps:
-                    raise ValueError(f"{path} holds a run of {res.get('steps')} steps, not {steps}: use another --out")
+                if res.get("steps") != steps or (arm in SPOILED and res.get("spoil_deg") != spoil_deg):
+                    raise ValueError(f"{path} holds a run of {res.get('steps')} steps (spoil "
+                                     f"{res.get('spoil_deg')} deg), not {steps} ({spoil_deg}): use another --out")
             else:
-                res = {"steps": steps, **run_arm(arm, seed, steps, num_residual, overrides=overrides)}
+                res = {"steps": steps, **run_arm(arm, seed, steps, num_residual, overrides=overrides,
+                                                 spoil_deg=spoil_deg)}
                 write_text(path, json.dumps(res, indent=1))
             runs.setdefault(str(seed), {})[arm] = res
             log(f"seed {seed} {arm:<16} {res['seconds']:6.1f} s  test rot " +
@@ -351,7 +407,8 @@ def main(argv=None) -> int:
     p.add_argument("--seeds", default="0,1,2", help="training seeds, comma separated")
     p.add_argument("--steps", type=int, default=600, help="optimiser steps per arm and seed")
     p.add_argument("--residual", type=int, default=1, help="residual PoseNets of the residual arms")
-    p.add_argument("--arms", default=",".join(ARMS), help="arms to run, comma separated")
+    p.add_argument("--arms", default=",".join(DEFAULT_ARMS), help=f"arms to run, comma separated, of {', '.join(ARMS)}")
+    p.add_argument("--spoil-deg", type=float, default=SPOIL_DEG, help="the spoiled arms' initial rotation error, deg")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="config overrides")
     p.add_argument("--ship", default=None, help="also copy results.json, command.txt and log.txt into this folder")
     a = p.parse_args(argv)
@@ -368,11 +425,13 @@ def main(argv=None) -> int:
         lines.append(msg)
     command = "python -m mi_lib.experiments.rp_controlled " + " ".join(shlex.quote(x) for x in
                                                                          (sys.argv[1:] if argv is None else argv))
-    runs = _run_all(out, seeds, arms, a.steps, a.residual, a.set, log)
+    if not a.spoil_deg > 0:
+        raise ValueError(f"--spoil-deg must be > 0; got {a.spoil_deg}")
+    runs = _run_all(out, seeds, arms, a.steps, a.residual, a.set, log, a.spoil_deg)
     summary = summarize(runs)
     log(format_summary(summary))
     first = runs[str(seeds[0])][arms[0]]
-    cfg = study_config(arms[0], a.residual, overrides=a.set)
+    cfg = study_config(DEFAULT_ARMS[0], a.residual, overrides=a.set)
     ref = {}
     for split in ("train", "test"):
         ds, _, sel = _pairs(cfg, split, TOP_FRACTION)
@@ -383,7 +442,8 @@ def main(argv=None) -> int:
     results = {"command": command, "steps": a.steps, "num_residual": a.residual, "seeds": seeds, "arms": arms,
                "criterion": {"rule": f"top {TOP_FRACTION:.4f} of the samples by the mean GT rotation angle of their "
                              f"two sources (world seed 0; test = the unseen test rooms)", **first["criterion"]},
-               "study_switches": {**STUDY, "arms": ARMS, "lr": 1e-3, "lr_decay": "x0.1 from 75 % of the steps"},
+               "study_switches": {**STUDY, "arms": ARMS, "lr": 1e-3, "lr_decay": "x0.1 from 75 % of the steps",
+                              "spoil_deg": a.spoil_deg},
                "config": config_to_dict(cfg), "reference_photometric": ref, "runs": runs, "summary": summary}
     write_text(out / "results.json", json.dumps(results, indent=1))
     write_text(out / "command.txt", command + "\n")
