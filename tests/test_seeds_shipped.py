@@ -111,3 +111,20 @@ def test_seed_logs_and_the_figure(world):
 def test_a_world_without_shipped_seeds_names_the_command():
     with pytest.raises(FileNotFoundError, match="--ship .*seeds/nowhere"):
         LS.load_seed_scores("nowhere")
+
+
+def test_diagnosis_figure_draws_every_seed_against_the_references():
+    rows = {n: {"over_prior": [0.7 + 0.01 * k, 0.75, 0.8], "rot_err_deg": [0.2, 0.21, 0.22],
+                "rot_init_deg": [0.2, 0.21, 0.22] if n in ("monodepth2", "df") else [0.25, 0.25, 0.25],
+                "identity_rot_deg": [0.97] * 3} for k, n in enumerate(ROWS)}
+    diag = {"rows": rows, "layout_prior": 0.214, "seeds": ["0", "1", "2"]}
+    fig = LS.draw_diagnosis(diag)
+    ax, bx = fig.axes
+    assert len(ax.collections) == 4  # one mean line per row
+    assert np.allclose(ax.get_lines()[3].get_ydata(), rows["full"]["over_prior"])  # the dots are the seeds
+    # final pose per row, the initial pose only where it differs (the residual rows), the identity line
+    assert len(bx.get_lines()) == 4 + 2 + 1
+    assert bx.get_lines()[-1].get_ydata()[0] == pytest.approx(0.97)
+    assert "layout prior (AbsRel 0.214)" in [t.get_text() for t in ax.get_legend().get_texts()]
+    fig.canvas.draw()
+    plt.close(fig)

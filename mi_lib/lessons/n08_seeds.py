@@ -7,6 +7,9 @@ seeds each), from the scores and logs shipped in ``mi_lib/checkpoints/seeds/<wor
 * :func:`seed_stage1_logs` - every seed's pose-stage log (seed "shipped": beside the shipped checkpoint).
 * :func:`draw_seed_spread` - each row's AbsRel (and rotation error) per seed against the constant, and every seed's
   pose-stage auto-mask share.
+* :func:`load_diagnosis`, :func:`draw_diagnosis` - the geometric-initial-pose recipe's rows (issue 34), every seed
+  diagnosed on one world's test rooms (``python -m mi_lib.experiments.ablation --seeds 0,1,2 --diagnose ... --ship
+  mi_lib/checkpoints/seeds/geometry_<world>``): AbsRel over the layout prior and the rotation error per seed.
 
 The statistics themselves (seed mean and spread, the paired bootstrap over rooms) are written in the notebook and
 checked against :mod:`mi_lib.experiments.statistics`. Figures are created with pyplot and returned; nothing is shown.
@@ -22,12 +25,16 @@ from mi_lib.experiments.ablation import shipped_name
 from mi_lib.checkpoint import shipped_checkpoint
 from mi_lib.train.log import train_log_series
 
-__all__ = ["seed_folder", "load_seed_scores", "seed_stage1_logs", "draw_seed_spread"]
+__all__ = ["seed_folder", "load_seed_scores", "seed_stage1_logs", "draw_seed_spread", "load_diagnosis",
+           "draw_diagnosis"]
 
 
 def seed_folder(world: str = "walkthrough") -> Path:
     """``mi_lib/checkpoints/seeds/<world>/`` (FileNotFoundError naming the command that makes it if absent)."""
     d = Path(__file__).resolve().parents[1] / "checkpoints" / "seeds" / world
+    if not (d / "ablation_seeds.json").is_file() and world.startswith("geometry_"):
+        raise FileNotFoundError(f"no shipped seed scores in {d}: the command is in mi_lib/checkpoints/README.md "
+                                f"(section seeds/geometry_<world>)")
     if not (d / "ablation_seeds.json").is_file():
         seeds = "shipped,1,2" if world == "walkthrough" else f"shipped:{world},1,2 --set data.mode={world}"
         raise FileNotFoundError(f"no shipped seed scores in {d}: python -m mi_lib.experiments.ablation --seeds {seeds} "
@@ -95,5 +102,46 @@ def draw_seed_spread(seed_means: dict, constant: float, logs: dict, residual=(),
     bx.set_title("pose stage of every seed (solid: residual pose block)", fontsize=10)
     bx.grid(alpha=0.3)
     bx.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def load_diagnosis(world: str = "geometry_walkthrough") -> dict:
+    """The shipped ``ablation_diagnosis.json`` of ``seeds/<world>/`` (:func:`mi_lib.experiments.ablation.diagnose_seeds`:
+    {"seeds", "rows": {row: {figure: [value per seed]}}, "layout_prior", "constant", "images", "eval_rooms"})."""
+    return json.loads((seed_folder(world) / "ablation_diagnosis.json").read_text())
+
+
+def draw_diagnosis(diag: dict, goal: float = 0.85, figsize=(11, 3.6)):
+    """Left: each row's AbsRel over the layout prior per seed (dots) and its mean (a short line), with 1 (the average
+    room) and ``goal`` (the issue's 0.85x) dashed. Right: each row's rotation error per seed, its initial pose's
+    (open circles, rows with a residual block) and the identity's (the GT motion, dashed)."""
+    import matplotlib.pyplot as plt
+    rows = diag["rows"]
+    names = list(rows)
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=figsize)
+    for x, n in enumerate(names):
+        v = np.asarray(rows[n]["over_prior"], dtype=float)  # (seeds,)
+        jit = np.linspace(-0.12, 0.12, len(v))
+        ax.hlines(v.mean(), x - 0.3, x + 0.3, color=f"C{x + 1}", lw=3, alpha=0.6)
+        ax.plot(x + jit, v, "o", color=f"C{x + 1}")
+        r = np.asarray(rows[n]["rot_err_deg"], dtype=float)
+        r0 = np.asarray(rows[n]["rot_init_deg"], dtype=float)
+        bx.plot(x + jit, r, "o", color=f"C{x + 1}", label="final" if x == 0 else None)
+        if not np.allclose(r, r0):
+            bx.plot(x + jit, r0, "o", mfc="none", color=f"C{x + 1}", label="initial pose" if x == len(names) - 1 else None)
+    ax.axhline(1.0, color="k", ls="--", lw=1, label=f"layout prior (AbsRel {diag['layout_prior']:.3f})")
+    ax.axhline(goal, color="0.5", ls=":", lw=1, label=f"goal {goal:.2f}x")
+    ax.set_xticks(range(len(names)), names)
+    ax.set_ylabel("AbsRel / layout prior's")
+    ax.set_title("every seed (dots) and the mean (line)", fontsize=10)
+    ax.legend(fontsize=8, loc="upper right")
+    ident = float(np.mean([x for n in names for x in rows[n]["identity_rot_deg"] if x is not None]))
+    bx.axhline(ident, color="k", ls="--", lw=1, label=f"identity (GT motion, {ident:.2f} deg)")
+    bx.set_xticks(range(len(names)), names)
+    bx.set_ylim(0, 1.15 * ident)
+    bx.set_ylabel("rotation error (deg)")
+    bx.set_title("pose of every seed against standing still", fontsize=10)
+    bx.legend(fontsize=8, loc="upper right")
     fig.tight_layout()
     return fig
