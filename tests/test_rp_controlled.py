@@ -200,6 +200,7 @@ def test_spoiled_pairs_carry_the_gt_turned_by_the_angle_fixed_when_scored_redraw
     cfg = rc.study_config("spoiled", overrides=["data.num_scenes=1", "data.frames_per_scene=6", "data.val_scenes=1",
                                                 "data.flip=true"])
     assert cfg.model.recipe.pose_init == "geometry" and cfg.model.num_residual == 1
+    assert not cfg.model.residual_zero_init and rc.study_config("spoiled_zero_init").model.residual_zero_init
     ds, aug, sel = rc._pairs(cfg, "train", 1.0)
     assert not hasattr(ds, "init_poses") or ds.init_poses is None  # no OpenCV table: PairSubset supplies A_0
     sub = rc.PairSubset(ds, sel["indices"], 1.5)
@@ -220,11 +221,11 @@ def test_spoiled_pairs_carry_the_gt_turned_by_the_angle_fixed_when_scored_redraw
 
 def test_rp_controlled_cli_spoiled_arms_start_at_the_spoil_angle(tmp_path):
     out = tmp_path / "run"
-    args = ["--out", str(out), "--seeds", "0,1", "--steps", "2", "--arms", "spoiled,spoiled_source",
+    args = ["--out", str(out), "--seeds", "0,1", "--steps", "2", "--arms", "spoiled,spoiled_source,spoiled_zero_init",
             "--spoil-deg", "2.0", "--set", "data.num_scenes=2", "data.frames_per_scene=8", "data.val_scenes=2"]
     assert rc.main(args) == 0
     res = json.loads((out / "results.json").read_text())
-    for arm in ("spoiled", "spoiled_source"):
+    for arm in ("spoiled", "spoiled_source", "spoiled_zero_init"):
         for split in ("train", "test"):
             assert res["runs"]["0"][arm][split]["rot_deg"][0] == pytest.approx(2.0, abs=1e-3)  # A_0's error
             assert len(res["runs"]["0"][arm][split]["rot_deg"]) == 2

@@ -21,6 +21,10 @@ training, fixed per pair in scoring; :class:`PairSubset`), fed through the geome
 
 * ``spoiled``: the residual PoseNet on the synthesized view (the paper's block): can it see and undo the error?
 * ``spoiled_source``: its control, the residual net on the un-warped source (it cannot see the error's effect).
+* ``spoiled_zero_init``: ``spoiled`` with the residual head started at the identity (``model.residual_zero_init``,
+  the library's default; the two arms above use Monodepth2's random head init). A zero head passes no gradient to
+  the layers below it, and the gradient of its own weights is the batch's mean of (correction x features): with
+  errors about random axes the corrections average out, so the head stays at zero and nothing below it learns.
 
 Scored on the un-augmented pairs (:func:`composition_errors`): the geodesic rotation error (deg) and the translation
 error (m) of the pose after each step of the composition (initial A_0, A_0 A_1, ...), against the GT relative pose,
@@ -68,10 +72,14 @@ __all__ = ["ARMS", "SPOILED", "DEFAULT_ARMS", "SPOIL_DEG", "GOALS", "spoil", "ST
 ARMS = {"posenet": {"model.num_residual": 0},
         "residual": {"model.diagnostics.residual_input": "view"},
         "residual_source": {"model.diagnostics.residual_input": "source"},
-        "spoiled": {"model.recipe.pose_init": "geometry", "model.diagnostics.residual_input": "view"},
-        "spoiled_source": {"model.recipe.pose_init": "geometry", "model.diagnostics.residual_input": "source"}}
+        "spoiled": {"model.recipe.pose_init": "geometry", "model.diagnostics.residual_input": "view",
+                    "model.residual_zero_init": False},
+        "spoiled_source": {"model.recipe.pose_init": "geometry", "model.diagnostics.residual_input": "source",
+                           "model.residual_zero_init": False},
+        "spoiled_zero_init": {"model.recipe.pose_init": "geometry", "model.diagnostics.residual_input": "view",
+                              "model.residual_zero_init": True}}
 #: the arms whose initial pose is the spoiled GT pose (module docstring), and the CLI's default arms
-SPOILED = ("spoiled", "spoiled_source")
+SPOILED = ("spoiled", "spoiled_source", "spoiled_zero_init")
 DEFAULT_ARMS = ("posenet", "residual", "residual_source")
 #: the spoiled arms' initial rotation error (deg): about the top third's GT motion (1.45 deg on the test pairs)
 SPOIL_DEG = 1.5
@@ -281,6 +289,7 @@ COMPARISONS = {
     "spoiled start: residual step (final - initial)": (("spoiled", 0), ("spoiled", -1)),
     "spoiled start: control step (final - initial)": (("spoiled_source", 0), ("spoiled_source", -1)),
     "spoiled start: view - source (final poses)": (("spoiled_source", -1), ("spoiled", -1)),
+    "spoiled start: random - zero head init (final poses)": (("spoiled_zero_init", -1), ("spoiled", -1)),
 }
 #: the comparison each goal reads: the residual step's relative change of the test rotation error
 GOALS = {"goal": "residual step (residual arm: final - initial)",
