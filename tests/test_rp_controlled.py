@@ -135,15 +135,21 @@ def _check_results(res):
             assert d["seeds"]["lo"] <= d["seeds"]["mean"] <= d["seeds"]["hi"]
             assert d["rooms"]["lo"] <= d["rooms"]["diff"] <= d["rooms"]["hi"]
             assert d["relative_pct"] == pytest.approx(100 * (d["mean_b"] - d["mean_a"]) / d["mean_a"])
-    g = summary["goal"]
-    step = summary["comparisons"]["residual step (residual arm: final - initial)"]["test"]["rot_deg"]
-    assert g["test_rot_relative_pct"] == step["relative_pct"] and g["met"] == (step["relative_pct"] <= -30)
+    goals = [k for k in rc.GOALS if k in summary]
+    assert goals
+    for key in goals:
+        g = summary[key]
+        step = summary["comparisons"][rc.GOALS[key]]["test"]["rot_deg"]
+        assert g["test_rot_relative_pct"] == step["relative_pct"] and g["met"] == (step["relative_pct"] <= -30)
 
 
-@pytest.mark.skipif(not (SHIPPED / "results.json").exists(), reason="no shipped controlled RP result")
-def test_shipped_results_are_consistent():
-    res = json.loads((SHIPPED / "results.json").read_text())
-    assert res["seeds"] == [0, 1, 2] and set(res["arms"]) == set(rc.ARMS)
+@pytest.mark.parametrize("name, arms", [("rp", rc.DEFAULT_ARMS), ("rp_spoiled", rc.SPOILED)])
+def test_shipped_results_are_consistent(name, arms):
+    folder = SHIPPED.parent / name
+    if not (folder / "results.json").exists():
+        pytest.skip(f"no shipped controlled RP result in {folder}")
+    res = json.loads((folder / "results.json").read_text())
+    assert res["seeds"] == [0, 1, 2] and set(res["arms"]) == set(arms)
     assert set(res["runs"]) == {"0", "1", "2"}
     for split in ("train", "test"):
         c = res["criterion"][split]
@@ -152,8 +158,8 @@ def test_shipped_results_are_consistent():
     for split in ("train", "test"):  # the loss's own minimum is the GT pose, well below standing still
         ref = res["reference_photometric"][split]
         assert ref["gt_pose"] < 0.5 * ref["identity"]
-    assert (SHIPPED / "command.txt").read_text().startswith("python -m mi_lib.experiments.rp_controlled")
-    assert sum(p.stat().st_size for p in SHIPPED.iterdir()) < 2_000_000
+    assert (folder / "command.txt").read_text().startswith("python -m mi_lib.experiments.rp_controlled")
+    assert sum(p.stat().st_size for p in folder.iterdir()) < 2_000_000
 
 
 def test_the_source_control_feeds_the_residual_net_the_unwarped_source():

@@ -3,7 +3,8 @@ in ``mi_lib/checkpoints/controlled/rp/`` (``python -m mi_lib.experiments.rp_cont
 --seeds 0,1,2 --ship mi_lib/checkpoints/controlled/rp``): GT depth, pose only, the most-rotated pairs; PoseNet alone
 against PoseNet + residual PoseNet, and the control whose residual net sees the un-warped source.
 
-* :func:`load_rp_controlled` - the shipped ``results.json``.
+* :func:`load_rp_controlled` - the shipped ``results.json`` (``controlled/rp``; ``name="rp_spoiled"``: the residual
+  step from a start spoiled by a known rotation, ``--arms spoiled,spoiled_source,spoiled_zero_init``).
 * :func:`rp_figures` - the figures a notebook prints and asserts on: each arm and composition step's mean rotation
   and translation error (train and test), the identity pose's, and the paired differences with their intervals.
 * :func:`draw_rp_controlled` - rotation error per composition step, the arms side by side, each seed's dot, the
@@ -18,24 +19,32 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["rp_folder", "load_rp_controlled", "rp_figures", "draw_rp_controlled", "ARM_LABELS"]
+__all__ = ["SHIPPED", "rp_folder", "load_rp_controlled", "rp_figures", "draw_rp_controlled", "ARM_LABELS"]
 
 ARM_LABELS = {"posenet": "PoseNet alone", "residual": "PoseNet + residual (synthesized view)",
-              "residual_source": "control: residual on the un-warped source"}
+              "residual_source": "control: residual on the un-warped source",
+              "spoiled": "spoiled start + residual (synthesized view)",
+              "spoiled_source": "control: residual on the un-warped source",
+              "spoiled_zero_init": "control: residual head started at zero"}
 
 
-def rp_folder() -> Path:
-    """``mi_lib/checkpoints/controlled/rp/`` (FileNotFoundError naming the command that makes it if absent)."""
-    d = Path(__file__).resolve().parents[1] / "checkpoints" / "controlled" / "rp"
+#: the shipped results: folder name under mi_lib/checkpoints/controlled/ -> the arguments that made it
+SHIPPED = {"rp": "--seeds 0,1,2 --steps 600",
+           "rp_spoiled": "--seeds 0,1,2 --steps 2000 --arms spoiled,spoiled_source,spoiled_zero_init"}
+
+
+def rp_folder(name: str = "rp") -> Path:
+    """``mi_lib/checkpoints/controlled/<name>/`` (FileNotFoundError naming the command that makes it if absent)."""
+    d = Path(__file__).resolve().parents[1] / "checkpoints" / "controlled" / name
     if not (d / "results.json").is_file():
         raise FileNotFoundError(f"no shipped controlled RP result in {d}: python -m mi_lib.experiments.rp_controlled "
-                                f"--out runs/rp_controlled --seeds 0,1,2 --ship {d}")
+                                f"--out runs/{name} {SHIPPED.get(name, '')} --ship {d}")
     return d
 
 
-def load_rp_controlled(path=None) -> dict:
-    """The shipped ``results.json`` (or the one at ``path``, a file or its folder)."""
-    p = rp_folder() / "results.json" if path is None else Path(path)
+def load_rp_controlled(path=None, name: str = "rp") -> dict:
+    """The shipped ``results.json`` of ``controlled/<name>`` (or the one at ``path``, a file or its folder)."""
+    p = rp_folder(name) / "results.json" if path is None else Path(path)
     p = p / "results.json" if p.is_dir() else p
     return json.loads(p.read_text())
 
@@ -47,6 +56,7 @@ def rp_figures(results: dict) -> dict:
     "seed_lo", "seed_hi", "room_lo", "room_hi", "relative_pct"}}} (rotation, deg, b - a), "goal": {...}}."""
     s = results["summary"]
     out = {"steps": results["steps"], "seeds": results["seeds"], "goal": s.get("goal"),
+           "goal_spoiled": s.get("goal_spoiled"), "spoil_deg": results["study_switches"].get("spoil_deg"),
            "criterion": {sp: {k: results["criterion"][sp][k] for k in ("threshold_deg", "mean_deg", "n")}
                          for sp in ("train", "test")},
            "identity": {sp: next(iter(s["arms"].values()))[sp]["identity"] for sp in ("train", "test")},
