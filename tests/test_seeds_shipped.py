@@ -2,6 +2,7 @@
 with its own ``train.seed``, trained through both stages, and the shipped scores are those of the shipped models.
 Also the figure of notebook 08's section 9 (mi_lib.lessons.n08_seeds)."""
 import dataclasses
+from pathlib import Path
 
 import matplotlib
 
@@ -128,3 +129,45 @@ def test_diagnosis_figure_draws_every_seed_against_the_references():
     assert "layout prior (AbsRel 0.214)" in [t.get_text() for t in ax.get_legend().get_texts()]
     fig.canvas.draw()
     plt.close(fig)
+
+
+# ------------------------------------------------------------------ the geometric-initial-pose rows (issue 34)
+GEO = Path(LS.__file__).resolve().parents[1] / "checkpoints" / "seeds" / "geometry_walkthrough"
+#: the recipe's switches on top of demo_synthetic, as command.txt gives them
+GEO_SET = ["train.recipe.pose_stage_steps=0", "model.recipe.pose_init=geometry", "data.world_seed=0",
+           "data.mode=walkthrough", "train.threads=1", "train.max_steps=4000"]
+geo = pytest.mark.skipif(not (GEO / "ablation_diagnosis.json").is_file(), reason="no shipped geometry seeds")
+
+
+@geo
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_each_geometry_seed_is_the_recipe_with_its_seed_on_world_zero(seed):
+    cmd = (GEO / "command.txt").read_text()
+    assert cmd.startswith("python -m mi_lib.experiments.ablation --seeds 0,1,2 ") and "--diagnose" in cmd
+    assert all(s in cmd.split() for s in GEO_SET)
+    for row in ROWS:
+        run = GEO / f"seed{seed}" / row
+        recipe = resolve(f"{row},tiny", "demo_synthetic", [*GEO_SET, f"train.seed={seed}"])
+        cfg = resolve(None, str(run / "config.yaml"))
+        assert cfg.preset == recipe.preset and cfg.model == recipe.model and cfg.data == recipe.data, row
+        assert dataclasses.replace(cfg.train, out_dir="") == dataclasses.replace(recipe.train, out_dir=""), row
+        assert cfg.world_seed == 0 and cfg.train.seed == seed
+        assert int(read_log(run / "log.csv")[-1]["step"]) == 4000 and not (run / "log_stage1.csv").exists()
+
+
+@geo
+def test_geometry_diagnosis_covers_every_row_and_seed_on_one_world():
+    d = LS.load_diagnosis("geometry_walkthrough")
+    assert d["seeds"] == ["0", "1", "2"] and list(d["rows"]) == ROWS and (d["images"], d["eval_rooms"]) == (152, 4)
+    assert d["layout_prior"] < d["constant"]  # the walkthrough rooms share a layout
+    for row, r in d["rows"].items():
+        assert all(len(v) == 3 for v in r.values()), row
+        assert r["over_prior"] == pytest.approx([a / d["layout_prior"] for a in r["abs_rel"]])
+        assert len(set(r["abs_rel"])) == 3, row  # three trainings
+        assert (r["s_span"][0] is None) == (row in ("monodepth2", "rp"))
+        # without a residual block the pose is the geometry itself: final = initial in every seed
+        if row in ("monodepth2", "df"):
+            assert r["rot_err_deg"] == pytest.approx(r["rot_init_deg"])
+    # the geometric pose is the same for every row and seed (it is computed from the frames)
+    inits = {round(x, 6) for r in d["rows"].values() for x in r["rot_init_deg"]}
+    assert len(inits) == 1, inits
