@@ -233,3 +233,12 @@ def test_seeds_cli_diagnose_scores_every_seed_on_world_zero_and_ships_it(tmp_pat
     assert json.loads((dst / "ablation_diagnosis.json").read_text()) == saved
     assert (dst / "seed1" / "full" / "provenance.json").is_file() and not list(dst.rglob("log_stage1.csv"))
     assert ablation.main(["--diagnose"]) == 2 and "give --seeds too" in capsys.readouterr().err
+
+
+def test_diagnosis_table_shows_an_undefined_figure_as_a_dash():
+    """A constant S has no rank correlation (NaN): the S column shows "-", never "nan"."""
+    diag = _diag({"monodepth2": {"abs_rel": [0.2] * 3, "over_prior": [1.0] * 3},
+                  "df": {"abs_rel": [0.2] * 3, "over_prior": [1.0] * 3, "s_spearman": [0.5, float("nan"), 0.4],
+                         "s_span": [1.0, 1.0, 1.0]}})
+    text = ablation.format_diagnosis_table(diag)
+    assert "nan" not in text.lower() and text.splitlines()[3].split()[-2:] == ["-", "1.00x"]

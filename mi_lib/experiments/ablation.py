@@ -227,7 +227,8 @@ def format_diagnosis_table(diag: dict, reference: str = "monodepth2") -> str:
     layout prior with its t interval over seeds (95 %), the paired difference to ``reference`` (same seed, same
     rooms) with its t interval, the lowest input dependence over seeds (a collapsed seed reads ~0), and the
     rotation error over the initial pose's and over the identity's (the GT motion)."""
-    m = lambda v: None if not v or any(x is None for x in v) else float(np.mean(v))  # noqa: E731
+    # a figure missing in a seed (None), or undefined there (NaN: the Spearman of a constant S), shows as "-"
+    m = lambda v: None if not v or any(x is None or x != x for x in v) else float(np.mean(v))  # noqa: E731
     f = lambda x, fmt="{:.3f}": "-" if x is None else fmt.format(x)  # noqa: E731
     n = len(diag["seeds"])
     lines = [f"Rows over seeds {', '.join(map(str, diag['seeds']))}, each diagnosed on the same {diag['images']} test "
