@@ -160,7 +160,7 @@ class MonoIndoor(nn.Module):
     def _init_poses(self, inputs: dict) -> torch.Tensor | None:
         """(B * n_src, 4, 4) the batch's geometric initial poses ("T_geo", f), sources in order, when
         ``recipe.pose_init`` is "geometry" (mi_lib/data/geo_pose.py); None with the PoseNet (the paper)."""
-        if getattr(self.config.recipe, "pose_init", "posenet") != "geometry":
+        if self.config.recipe.pose_init != "geometry":
             return None
         sources = [f for f in self.frame_ids if f != 0]
         missing = [f for f in sources if ("T_geo", f) not in inputs]

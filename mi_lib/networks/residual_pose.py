@@ -117,7 +117,7 @@ class ResidualPoseNet(nn.Module):
                    pretrained=cfg.pretrained if pretrained is None else bool(pretrained),
                    zero_init_residual=cfg.residual_zero_init, encoder=cfg.recipe.pose_encoder,
                    zero_init_initial=d.pose_zero_init, rot_scale=d.pose_rot_scale, trans_scale=d.pose_trans_scale,
-                   residual_input=getattr(d, "residual_input", "view"))
+                   residual_input=d.residual_input)
 
     @property
     def num_residual(self) -> int:
