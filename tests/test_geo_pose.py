@@ -163,3 +163,25 @@ def test_train_step_adds_the_weighted_known_speed_term():
         torch.manual_seed(0)
         base = losses.total(b, model(b, compute_source_depth=True), **loss_weights(cfg))
     assert float(terms["loss"].detach()) == pytest.approx(float(base["loss"]) + 2.0 * float(terms["speed"].detach()), abs=2e-4)
+
+
+def test_odometry_of_a_geometric_model_starts_from_the_geometric_pose(tmp_path, monkeypatch):
+    """evaluate_poses on a model with pose_init = geometry uses each sample's ("T_geo", 1), which
+    synthetic_pose_sequences attaches: monodepth2 (no residual block) scores exactly the geometry's own odometry,
+    computed here from the sequences' T_geo with the protocol's trajectory functions; without T_geo it refuses."""
+    from mi_lib.evaluate.metrics import compute_ate, compute_rpe, relative_poses_to_trajectory
+    from mi_lib.evaluate.protocols import evaluate_poses, synthetic_pose_sequences
+    monkeypatch.chdir(tmp_path)  # the pose table's cache (runs/geo_pose/) lands here
+    model, cfg = _tiny("monodepth2", **{"data.mode": "walkthrough", "data.extra": {"stride": 1}})
+    seqs = synthetic_pose_sequences(cfg, num_scenes=1, frames=5)
+    assert all(("T_geo", 1) in s for s in seqs[0])
+    got = evaluate_poses(model, seqs)
+    gt = relative_poses_to_trajectory([s[("T_gt", 1)].double().numpy() for s in seqs[0]])
+    pr = relative_poses_to_trajectory([s[("T_geo", 1)].double().numpy() for s in seqs[0]])
+    rpe_m, rpe_deg = compute_rpe(gt, pr, align_scale=True)
+    assert got["rpe_deg"] == pytest.approx(rpe_deg, abs=1e-5) and got["rpe_m"] == pytest.approx(rpe_m, abs=1e-6)
+    assert got["ate"] == pytest.approx(compute_ate(gt[:, :3, 3], pr[:, :3, 3], align="sim3"), abs=1e-6)
+    assert got["rpe_deg"] < 0.5 * float(np.mean([float(rotation_angle_deg(s[("T_gt", 1)])) for s in seqs[0]]))
+    bare = [[{k: v for k, v in s.items() if k != ("T_geo", 1)} for s in seqs[0]]]
+    with pytest.raises(ValueError, match="T_geo"):
+        evaluate_poses(model, bare)

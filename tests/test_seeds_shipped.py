@@ -18,7 +18,8 @@ from mi_lib.config.loading import resolve  # noqa: E402
 from mi_lib.data.loader import make_dataset  # noqa: E402
 from mi_lib.evaluate.protocols import evaluate_poses, synthetic_pose_sequences  # noqa: E402
 from mi_lib.lessons import n08_seeds as LS  # noqa: E402
-from mi_lib.evaluate.tolerances import DEPTH_ACCURACY, DEPTH_ERROR, POSE_DEGREES, POSE_METRES, assert_close_to_stored
+from mi_lib.evaluate.tolerances import (DEPTH_ACCURACY, DEPTH_ERROR, FLOAT16_WEIGHTS, POSE_DEGREES, POSE_METRES,  # noqa: E402
+                                       assert_close_to_stored)
 from mi_lib.train.log import read_log  # noqa: E402
 
 ROWS = [p for p, _, _ in ABLATION_ROWS]
@@ -171,3 +172,24 @@ def test_geometry_diagnosis_covers_every_row_and_seed_on_one_world():
     # the geometric pose is the same for every row and seed (it is computed from the frames)
     inits = {round(x, 6) for r in d["rows"].values() for x in r["rot_init_deg"]}
     assert len(inits) == 1, inits
+
+
+@geo
+@pytest.mark.slow
+@pytest.mark.parametrize("row", ROWS)
+def test_the_shipped_geometry_model_is_seed_zero_of_the_diagnosis(row):
+    """mi_lib/checkpoints/geometry_<row> is seed 0 of the file (exported in float16): diagnosing it again on this CPU
+    gives the file's figures, within the float16 export's measured spread (mi_lib.evaluate.tolerances)."""
+    from mi_lib.evaluate.diagnose import diagnose
+    d = LS.load_diagnosis("geometry_walkthrough")
+    model, cfg = load_pretrained(f"geometry_{row}")
+    assert cfg.world_seed == 0 and cfg.train.seed == 0 and cfg.model.recipe.pose_init == "geometry"
+    rep = diagnose(model, scoring_config(cfg, d["eval_rooms"]), "test")
+    want = d["rows"][row]
+    assert rep["n"] == d["images"]
+    assert_close_to_stored(rep["abs_rel"], want["abs_rel"][0], FLOAT16_WEIGHTS, f"geometry_{row} AbsRel")
+    assert_close_to_stored(rep["abs_rel_layout_prior"], d["layout_prior"], DEPTH_ERROR, "the layout prior")
+    assert_close_to_stored(rep["input_dependence"], want["input_dependence"][0], FLOAT16_WEIGHTS,
+                           f"geometry_{row} input dependence")
+    assert_close_to_stored(rep["pose"]["rot_err_deg"], want["rot_err_deg"][0], FLOAT16_WEIGHTS * 10,
+                           f"geometry_{row} rotation error (deg)")

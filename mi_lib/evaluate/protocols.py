@@ -30,6 +30,7 @@ from mi_lib.evaluate.metrics import (average_errors, compute_ate, compute_rpe, e
 
 from mi_lib.checkpoint import load_model
 from mi_lib.config.loading import apply_overrides, unaugmented
+from mi_lib.data.geo_pose import attach_pose_table
 from mi_lib.data.io import check_writable
 from mi_lib.data.loader import make_dataset
 from mi_lib.data.synthetic.dataset import SyntheticDataset
@@ -170,10 +171,14 @@ def odometry_rows(model, dataset, name: str, device="cpu") -> dict:
 def synthetic_pose_sequences(cfg, num_scenes: int = 2, frames: int = 12, split: str = "test") -> list:
     """Short synthetic sequences for :func:`mi_lib.evaluate.protocols.evaluate_poses`: per scene, the list of consecutive
     samples with frame ids (0, 1) (sample j's target is frame j), at the model's resolution, trajectory mode and
-    trajectory parameters (``cfg.data.extra``, e.g. the recipe's ``stride: 1``: the motion per frame it trained on)."""
+    trajectory parameters (``cfg.data.extra``, e.g. the recipe's ``stride: 1``: the motion per frame it trained on).
+    With ``model.recipe.pose_init = "geometry"`` the samples carry the geometric initial pose ("T_geo", 1), as the
+    model trained on (:func:`mi_lib.data.geo_pose.attach_pose_table`)."""
     ds = SyntheticDataset(split=split, num_scenes=num_scenes, frames_per_scene=frames, height=cfg.data.height,
                           width=cfg.data.width, mode=cfg.data.mode, frame_ids=(0, 1), seed=cfg.world_seed,
                           **dict(cfg.data.extra or {}))
+    if cfg.model.recipe.pose_init == "geometry":
+        attach_pose_table(ds, cfg.model.recipe.pose_init_upscale, cfg.train.known_speed or None)
     n = ds.targets_per_scene
     return [[ds[i * n + j] for j in range(n)] for i in range(num_scenes)]
 
@@ -185,16 +190,23 @@ def evaluate_poses(model, sequences, device="cpu") -> dict:
     ``sequences``: list of lists of consecutive samples (sample j's target is frame j of the sequence). The
     predicted ``T_src_tgt`` for the next frame is ``T_c(j+1)_cj``; chaining ``T_w_c(j+1) = T_w_cj @ inv(T)`` gives
     trajectories for ATE (Sim(3)-aligned, the monocular scale is unknown) and RPE (with the per-sequence scale).
+    A model whose initial pose is geometric (``model.recipe.pose_init = "geometry"``) starts from each sample's
+    ("T_geo", 1) (:func:`synthetic_pose_sequences` attaches them), as in training.
     """
     model = model.to(device).eval()
+    geometric = model.config.recipe.pose_init == "geometry"
     rows = []
     for seq in sequences:
         rel_gt, rel_pr = [], []  # T_src_tgt of (target j, source j + 1) = T_c(j+1)_cj
         for s in seq:
             batch = {k: v[None].to(device) for k, v in s.items() if isinstance(v, torch.Tensor)}
             d = model.depth_forward(batch[("color", 0, 0)])[("depth", 0, 0)]
+            if geometric and ("T_geo", 1) not in batch:
+                raise ValueError("a model with model.recipe.pose_init = 'geometry' needs the samples' ('T_geo', 1): "
+                                 "build the sequences with synthetic_pose_sequences(cfg) of the model's config")
+            init = {"init": batch[("T_geo", 1)]} if geometric else {}
             out = model.pose_net(batch[("color", 0, 0)], batch[("color", 1, 0)], torch.tensor([True], device=device),
-                                 d, batch[("K", 0)], batch[("inv_K", 0)])
+                                 d, batch[("K", 0)], batch[("inv_K", 0)], **init)
             rel_gt.append(batch[("T_gt", 1)][0].double().cpu().numpy())
             rel_pr.append(out["T"][0].double().cpu().numpy())
         gt, pr = relative_poses_to_trajectory(rel_gt), relative_poses_to_trajectory(rel_pr)  # (N+1, 4, 4)
