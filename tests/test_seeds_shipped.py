@@ -18,8 +18,8 @@ from mi_lib.config.loading import resolve  # noqa: E402
 from mi_lib.data.loader import make_dataset  # noqa: E402
 from mi_lib.evaluate.protocols import evaluate_poses, synthetic_pose_sequences  # noqa: E402
 from mi_lib.lessons import n08_seeds as LS  # noqa: E402
-from mi_lib.evaluate.tolerances import (DEPTH_ACCURACY, DEPTH_ERROR, FLOAT16_WEIGHTS, POSE_DEGREES, POSE_METRES,  # noqa: E402
-                                       assert_close_to_stored)
+from mi_lib.evaluate.tolerances import (DEPTH_ACCURACY, DEPTH_ERROR, FLOAT16_SPREAD, FLOAT16_WEIGHTS,  # noqa: E402
+                                       POSE_DEGREES, POSE_METRES, assert_close_to_stored)
 from mi_lib.train.log import read_log  # noqa: E402
 
 ROWS = [p for p, _, _ in ABLATION_ROWS]
@@ -189,7 +189,7 @@ def test_the_shipped_geometry_model_is_seed_zero_of_the_diagnosis(row):
     assert rep["n"] == d["images"]
     assert_close_to_stored(rep["abs_rel"], want["abs_rel"][0], FLOAT16_WEIGHTS, f"geometry_{row} AbsRel")
     assert_close_to_stored(rep["abs_rel_layout_prior"], d["layout_prior"], DEPTH_ERROR, "the layout prior")
-    assert_close_to_stored(rep["input_dependence"], want["input_dependence"][0], FLOAT16_WEIGHTS,
+    assert_close_to_stored(rep["input_dependence"], want["input_dependence"][0], FLOAT16_SPREAD,
                            f"geometry_{row} input dependence")
-    assert_close_to_stored(rep["pose"]["rot_err_deg"], want["rot_err_deg"][0], FLOAT16_WEIGHTS * 10,
+    assert_close_to_stored(rep["pose"]["rot_err_deg"], want["rot_err_deg"][0], POSE_DEGREES,
                            f"geometry_{row} rotation error (deg)")

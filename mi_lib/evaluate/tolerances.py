@@ -55,6 +55,12 @@ POSE_DEGREES = 1e-4
 #: largest, and 100x below the shipped model's margin over the constant depth (AbsRel 0.125 vs 0.176).
 FLOAT16_WEIGHTS = 5e-4
 
+#: The input dependence (a ratio of per-pixel spreads, :func:`mi_lib.evaluate.diagnose.input_dependence`) recomputed
+#: from a float16 export against its float32 run's stored figure. Measured on the four ``geometry_<row>``
+#: checkpoints: 5.9e-5, 3.8e-4, 2.3e-4, 5.1e-4 (the same at 1 and 2 threads); 2.5e-3 is 5x the largest, and 100x below
+#: the 0.25 that separates a network reading its image from one map for every image.
+FLOAT16_SPREAD = 2.5e-3
+
 
 def max_abs_diff(got, want, metrics=None):
     """The largest ``|got - want|`` over two numbers or two equally keyed dicts/lists of them (nested), as
