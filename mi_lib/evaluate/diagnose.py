@@ -41,7 +41,7 @@ from mi_lib.evaluate.metrics import average_errors, evaluate_depth
 from mi_lib.evaluate.protocols import evaluate_depth_model, protocol_for
 from mi_lib.model import gt_poses
 
-__all__ = ["LayoutPrior", "layout_prior", "spearman", "scale_vs_room", "input_dependence", "sigmoid_use", "pose_errors",
+__all__ = ["LayoutPrior", "layout_prior", "config_layout_prior", "spearman", "scale_vs_room", "input_dependence", "sigmoid_use", "pose_errors",
            "photometric_ratio", "median_scaled", "metric_errors", "diagnose",
            "format_diagnosis", "main"]
 
@@ -81,6 +81,13 @@ def layout_prior(dataset, min_depth: float = 0.1, max_depth: float = 20.0, max_s
     if logsum is None:
         raise ValueError("layout_prior: the dataset has no valid ground-truth depth")
     return LayoutPrior((logsum / count.clamp_min(1)).exp())  # pixels never valid: relative depth 1
+
+
+def config_layout_prior(cfg) -> LayoutPrior:
+    """:func:`layout_prior` of ``cfg``'s training split as the frames are (un-augmented: a flip would mirror the
+    map), with its GT depth, between the protocol's depth caps."""
+    proto = protocol_for(cfg.data.name)
+    return layout_prior(make_dataset(unaugmented(cfg), "train", depth=True), proto.min_depth, proto.max_depth)
 
 
 def spearman(a, b) -> float:
@@ -245,7 +252,7 @@ def diagnose(model, cfg, split: str = "test", max_samples: int = 0, progress: bo
     proto = protocol_for(cfg.data.name)
     test = make_dataset(cfg, split, depth=True)
     n = len(test) if max_samples <= 0 else min(max_samples, len(test))
-    prior = prior or layout_prior(make_dataset(cfg, "train", depth=True), proto.min_depth, proto.max_depth)
+    prior = prior or config_layout_prior(cfg)
     res = evaluate_depth_model(model, test, proto, max_samples=n, progress=progress)
     res_prior = evaluate_depth_model(prior, test, proto, max_samples=n, progress=False)
     c = _collect(model.eval(), prior, test, n, proto.min_depth, proto.max_depth)

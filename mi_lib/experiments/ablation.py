@@ -13,6 +13,7 @@ identity, S; t intervals over seeds, every seed on the same rooms).
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -20,19 +21,19 @@ import numpy as np
 
 from mi_lib.checkpoint import load_model, shipped_checkpoint
 from mi_lib.cli import description, user_errors
-from mi_lib.config.loading import resolve, unaugmented
+from mi_lib.config.loading import resolve
 from mi_lib.data.loader import make_dataset
 from mi_lib.evaluate.diagnose import diagnose
-from mi_lib.evaluate.protocols import evaluate_poses, protocol_for, synthetic_pose_sequences, write_json
+from mi_lib.evaluate.protocols import evaluate_poses, synthetic_pose_sequences, write_json
 from mi_lib.train.loop import train
-from mi_lib.evaluate.diagnose import layout_prior
+from mi_lib.evaluate.diagnose import config_layout_prior
 from mi_lib.data.io import atomic_path
 from mi_lib.data.registry import PAPER_TABLES
 from mi_lib.experiments.statistics import format_seed_table, per_room, scoring_config, seed_interval
 from mi_lib.train.log import train_log_series
 
-__all__ = ["ABLATION_ROWS", "TABLE1_LABELS", "run_ablation", "seed_models", "run_seeds", "diagnose_seeds", "format_diagnosis_table", "DIAG_FIELDS", "evaluate_rows",
-           "format_ablation", "paper_block", "shipped_name", "seed_run_dir", "pose_stage_shares", "ship_seeds", "main"]
+__all__ = ["ABLATION_ROWS", "TABLE1_LABELS", "DIAG_FIELDS", "run_ablation", "seed_models", "run_seeds",
+           "diagnose_seeds", "format_diagnosis_table", "evaluate_rows", "format_ablation", "paper_block", "shipped_name", "seed_run_dir", "pose_stage_shares", "ship_seeds", "main"]
 
 # (preset, depth factorization, residual pose blocks) as the paper's Table 3
 ABLATION_ROWS = (("monodepth2", False, 0), ("df", True, 0), ("rp", False, 1), ("full", True, 1))
@@ -51,8 +52,7 @@ def evaluate_rows(models: dict, cfg, eval_samples: int = 64, progress: bool = Fa
     Each model's row also holds ``input_dependence``, ``abs_rel_metric`` (AbsRel of the depth as predicted, no
     median scaling) and, where the split has GT poses, ``rot_err_deg`` and ``identity_rot_deg`` (the GT motion: the
     error of predicting none), from :func:`mi_lib.evaluate.diagnose.diagnose`."""
-    proto = protocol_for(cfg.data.name)
-    prior = layout_prior(make_dataset(unaugmented(cfg), "train", depth=True), proto.min_depth, proto.max_depth)
+    prior = config_layout_prior(cfg)
     rows, rep = {}, None
     for name, model in models.items():
         rep = diagnose(model, cfg, "test", eval_samples, progress, prior=prior)
@@ -154,17 +154,19 @@ def seed_models(token: str, out_dir, steps: int = 0, width_preset: str = "tiny",
 
 
 def run_seeds(seeds, out_dir="runs/ablation", eval_rooms: int = 32, eval_frames: int = 10, pose_rooms: int = 4,
-              pose_frames: int = 12, **kw) -> tuple[dict, dict]:
+              pose_frames: int = 12, diagnose_rooms: int = 0, **kw) -> tuple[dict, dict]:
     """Every row for every seed token (:func:`seed_models`), each scored per room on the same ``eval_rooms`` test
     rooms (:func:`mi_lib.experiments.statistics.scoring_config`) and as odometry on the same ``pose_rooms`` test sequences
     of ``pose_frames`` frames (:func:`mi_lib.evaluate.protocols.evaluate_poses`: ATE, RPE m, RPE deg per frame). Returns
     ({preset: [{room: errors} per seed]} plus "constant_depth": [{room: errors}] (the reference, once),
     {preset: [pose errors per seed]}), both written to ``out_dir``/ablation_seeds.json ("per_room", "pose") with
-    the seed tokens."""
+    the seed tokens. ``diagnose_rooms`` > 0: the same models also diagnosed (:func:`diagnose_seeds`), written to
+    ``out_dir``/ablation_diagnosis.json."""
     stats: dict = {p: [] for p, _, _ in ABLATION_ROWS}
     pose: dict = {p: [] for p, _, _ in ABLATION_ROWS}
+    loaded = {}
     for token in seeds:
-        models, cfg = seed_models(token, out_dir, **kw)
+        models, cfg = loaded[token] = seed_models(token, out_dir, **kw)
         test = make_dataset(scoring_config(cfg, eval_rooms, eval_frames), "test")
         seqs = synthetic_pose_sequences(scoring_config(cfg, pose_rooms), num_scenes=pose_rooms, frames=pose_frames)
         for preset, model in models.items():
@@ -175,6 +177,8 @@ def run_seeds(seeds, out_dir="runs/ablation", eval_rooms: int = 32, eval_frames:
     write_json({"seeds": list(seeds), "eval_rooms": eval_rooms, "eval_frames": eval_frames, "per_room": stats,
                 "pose_rooms": pose_rooms, "pose_frames": pose_frames, "pose": pose},
                Path(out_dir) / "ablation_seeds.json")
+    if diagnose_rooms:
+        diagnose_seeds(loaded, out_dir, diagnose_rooms)
     return stats, pose
 
 
@@ -195,28 +199,23 @@ def _pick(rep: dict, path) -> float | None:
     return None if rep is None else float(rep)
 
 
-def diagnose_seeds(seeds, out_dir="runs/ablation", eval_rooms: int = 4, eval_samples: int = 0, progress=True,
-                   **kw) -> dict:
-    """Every Tables 2-3 row of every seed token (:func:`seed_models`: trained resumably, or shipped), each
-    diagnosed (:func:`mi_lib.evaluate.diagnose.diagnose`) on the same test split: ``eval_rooms`` rooms of world
-    seed 0 (:func:`mi_lib.experiments.statistics.scoring_config`), against one layout prior (world 0's training
-    rooms). Returns {"seeds", "rows": {preset: {field: [value per seed]}} (fields :data:`DIAG_FIELDS`; None where
-    a row has no such figure), "layout_prior", "constant": AbsRel of the two references, "images"}, also written
-    to ``out_dir``/ablation_diagnosis.json."""
+def diagnose_seeds(loaded: dict, out_dir="runs/ablation", eval_rooms: int = 4, eval_samples: int = 0) -> dict:
+    """Every Tables 2-3 row of every seed, each diagnosed (:func:`mi_lib.evaluate.diagnose.diagnose`) on the same
+    test split: ``eval_rooms`` rooms of world seed 0 (:func:`mi_lib.experiments.statistics.scoring_config`),
+    against one layout prior (world 0's training rooms). ``loaded``: {seed token: (:func:`seed_models`' models, its
+    config)}, as :func:`run_seeds` loads them. Returns {"seeds", "rows": {preset: {field: [value per seed]}} (fields
+    :data:`DIAG_FIELDS`; None where a row has no such figure), "layout_prior", "constant": AbsRel of the two
+    references, "images", "eval_rooms"}, also written to ``out_dir``/ablation_diagnosis.json."""
     rows: dict = {p: {f: [] for f, _ in DIAG_FIELDS} for p, _, _ in ABLATION_ROWS}
     prior = ref = None
-    for token in seeds:
-        models, cfg = seed_models(token, out_dir, progress=progress, **kw)
+    for models, cfg in loaded.values():
         cfg = scoring_config(cfg, eval_rooms)
-        if prior is None:
-            proto = protocol_for(cfg.data.name)
-            prior = layout_prior(make_dataset(unaugmented(cfg), "train", depth=True), proto.min_depth, proto.max_depth)
+        prior = prior or config_layout_prior(cfg)
         for preset, model in models.items():
-            rep = diagnose(model, cfg, "test", eval_samples, False, prior=prior)
+            ref = diagnose(model, cfg, "test", eval_samples, False, prior=prior)
             for f, path in DIAG_FIELDS:
-                rows[preset][f].append(_pick(rep, path))
-            ref = rep
-    out = {"seeds": list(seeds), "rows": rows, "layout_prior": ref["abs_rel_layout_prior"],
+                rows[preset][f].append(_pick(ref, path))
+    out = {"seeds": list(loaded), "rows": rows, "layout_prior": ref["abs_rel_layout_prior"],
            "constant": ref["abs_rel_constant"], "images": ref["n"], "eval_rooms": eval_rooms}
     write_json(out, Path(out_dir) / "ablation_diagnosis.json")
     return out
@@ -324,12 +323,10 @@ def _seeds_main(a: argparse.Namespace, argv_used) -> int:
     bad = [s for s in seeds if not (s == "shipped" or s.startswith("shipped:") or s.isdigit())]
     if bad:
         raise ValueError(f"--seeds takes non-negative integers, 'shipped' or 'shipped:<world>'; got {', '.join(bad)}")
+    stats, pose = run_seeds(seeds, a.out, a.eval_rooms, a.eval_frames, diagnose_rooms=a.diagnose_rooms if a.diagnose
+                            else 0, steps=a.steps, width_preset=a.width, config=a.config, overrides=a.set)
     if a.diagnose:
-        diag = diagnose_seeds(seeds, a.out, a.diagnose_rooms, steps=a.steps, width_preset=a.width, config=a.config,
-                              overrides=a.set)
-        print(format_diagnosis_table(diag))
-    stats, pose = run_seeds(seeds, a.out, a.eval_rooms, a.eval_frames, steps=a.steps, width_preset=a.width,
-                            config=a.config, overrides=a.set)
+        print(format_diagnosis_table(json.loads((Path(a.out) / "ablation_diagnosis.json").read_text())))
     print(f"Ablation over seeds {', '.join(seeds)}: each seed scored on the same {a.eval_rooms} test rooms")
     print(format_seed_table(stats, seeds=seeds))
     print("Rotation error (RPE, deg per frame) on the same 4 test sequences, per seed (mi_lib.evaluate):")
